@@ -1,0 +1,197 @@
+"""The control stack of one rig, wired once: this file reads as the tick's dataflow.
+
+read sensors -> gait phase (eq. 23) -> reference torque (eq. 24) -> allocation (eq. 25-26)
+-> two torque controllers (sec. 4) -> write motor currents -> one telemetry sample.
+The stack knows the rig only through `drivers.interfaces.RigDevices`: it runs unchanged
+against the simulated rig and the CAN rig. Dataflow position: the loop body.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Protocol
+
+from biartic.messages import TelemetrySample
+from drivers.interfaces import RigDevices
+from drivers.params.ankle_prosthesis import AnkleProsthesisParams
+from drivers.params.bowden_actuator import BowdenActuatorParams
+from server.allocation import (
+    ankle_torque_Nm,
+    bowden_force_des_N,
+    knee_torque_Nm,
+    prosthesis_torque_des_Nm,
+)
+from server.clock import Tick
+from server.control.design import DesignTargets, design_sea_controller
+from server.control.pid import PidGains, PidTorqueController
+from server.control.sea_controller import SeaTorqueController
+from server.control.sea_model import SeaModel
+from server.phase import GaitPhaseEstimator, PhaseEstimatorConfig
+from server.reference import ReferenceGenerator, ReferenceTable
+from server.sensing import SensorReader
+
+
+class ControllerKind(StrEnum):
+    FF_PISF = "ff-pisf"
+    """Model-based feedforward plus PI state feedback (the paper's, sec. 4)."""
+    PID = "pid"
+    """Baseline PID with static feedforward."""
+
+
+@dataclass(frozen=True, slots=True)
+class ControlParams:
+    """The parameters an operator tunes; the server validates them."""
+
+    kappa: float = 0.3
+    """Share of plantarflexion torque given to the Bowden cable, eq. (25)-(26)."""
+    ankle_stiffness_Nm_per_rad_kg: float = 4.0
+    """k_A / m_user of eq. (24); the paper used 4 (Rouse et al. 2014: 1.5-6.5)."""
+    user_mass_kg: float = 85.0
+    gait_speed_m_s: float = 1.0
+    """Selects the normative curves and the nominal stride time."""
+
+    def __post_init__(self) -> None:
+        for name, low, high in (
+            ("kappa", 0.0, 1.0),
+            ("ankle_stiffness_Nm_per_rad_kg", 0.0, 10.0),
+            ("user_mass_kg", 30.0, 200.0),
+            ("gait_speed_m_s", 0.3, 2.0),
+        ):
+            value = getattr(self, name)
+            if not (
+                isinstance(value, float | int) and math.isfinite(value) and low <= value <= high
+            ):
+                raise ValueError(f"{name}={value!r} is outside [{low:g}, {high:g}]")
+
+
+class TorqueController(Protocol):
+    def reset(
+        self, measured_output: float, measured_velocity: float, load_position: float
+    ) -> None: ...
+
+    def step(
+        self,
+        desired_output: float,
+        measured_output: float,
+        measured_velocity: float,
+        load_position: float,
+    ) -> float: ...
+
+
+def build_controllers(
+    kind: ControllerKind,
+    ankle: AnkleProsthesisParams,
+    bowden: BowdenActuatorParams,
+    targets: DesignTargets,
+) -> tuple[TorqueController, TorqueController, float]:
+    """(ankle controller, Bowden controller, reference preview in s) for a kind."""
+    ankle_model, bowden_model = SeaModel.ankle(ankle), SeaModel.bowden(bowden)
+    if kind is ControllerKind.PID:
+        return (
+            PidTorqueController(PidGains.for_model(ankle_model, targets.period_s)),
+            PidTorqueController(PidGains.for_model(bowden_model, targets.period_s)),
+            0.0,
+        )
+    ankle_design = design_sea_controller(ankle_model, targets)
+    bowden_design = design_sea_controller(bowden_model, targets)
+    return (
+        SeaTorqueController(ankle_design, uses_load_angle=True),
+        SeaTorqueController(bowden_design, uses_load_angle=False),
+        ankle_design.feedforward_group_delay_s,
+    )
+
+
+class ControlStack:
+    """Everything between the rig's sensors and its motor currents."""
+
+    def __init__(
+        self,
+        devices: RigDevices,
+        ankle: AnkleProsthesisParams,
+        bowden: BowdenActuatorParams,
+        params: ControlParams,
+        reference: ReferenceTable,
+        nominal_stride_time_s: float,
+        controller: ControllerKind = ControllerKind.FF_PISF,
+        targets: DesignTargets | None = None,
+        phase_config: PhaseEstimatorConfig | None = None,
+    ) -> None:
+        self.targets = targets or DesignTargets()
+        self.devices = devices
+        self.params = params
+        self.sensors = SensorReader(devices, ankle, bowden)
+        self.phase = GaitPhaseEstimator(
+            phase_config or PhaseEstimatorConfig(), nominal_stride_time_s
+        )
+        self.ankle_controller, self.bowden_controller, preview_s = build_controllers(
+            controller, ankle, bowden, self.targets
+        )
+        self.reference = ReferenceGenerator(
+            reference, params.user_mass_kg, params.ankle_stiffness_Nm_per_rad_kg, preview_s
+        )
+        self.ankle_lever_arm_m = bowden.ankle_lever_arm_m
+        self.knee_lever_arm_m = bowden.knee_lever_arm_m
+
+    def start(self) -> None:
+        """Bumpless start from the rig's present state."""
+        f = self.sensors.read()
+        self.phase.reset()
+        self.ankle_controller.reset(
+            f.prosthesis_torque_Nm, f.prosthesis_velocity_rad_s, -f.ankle_angle_rad
+        )
+        self.bowden_controller.reset(f.bowden_force_N, f.bowden_velocity_m_s, 0.0)
+
+    def step(self, tick: Tick) -> TelemetrySample:
+        """One control tick, top to bottom."""
+        # read sensors
+        f = self.sensors.read()
+        alpha = f.ankle_angle_rad
+        # gait phase, eq. (23)
+        phase = self.phase.step(tick.t_s, f.shank_angular_velocity_rad_s)
+        stride_time = self.phase.stride_time_s
+        # reference torque, eq. (24): of now (reported), and previewed (commanded)
+        kappa = self.params.kappa
+        r_ankle = self.ankle_lever_arm_m
+        m_ref = self.reference.reference_torque_Nm(phase, alpha)
+        m_cmd = self.reference.command_torque_Nm(phase, stride_time, alpha)
+        # allocation, eq. (25)-(26)
+        prosthesis_des = prosthesis_torque_des_Nm(m_ref, kappa)
+        bowden_des = bowden_force_des_N(m_ref, kappa, r_ankle)
+        # torque controllers, sec. 4; the ankle's load angle phi_L is -alpha
+        i_ankle = self.ankle_controller.step(
+            prosthesis_torque_des_Nm(m_cmd, kappa),
+            f.prosthesis_torque_Nm,
+            f.prosthesis_velocity_rad_s,
+            -alpha,
+        )
+        i_bowden = self.bowden_controller.step(
+            bowden_force_des_N(m_cmd, kappa, r_ankle), f.bowden_force_N, f.bowden_velocity_m_s, 0.0
+        )
+        # write commands
+        self.devices.ankle_drive.command_current(i_ankle)
+        self.devices.bowden_drive.command_current(i_bowden)
+        # publish: joint torques of eq. (27)-(28)
+        return TelemetrySample(
+            seq=tick.seq,
+            t_s=tick.t_s,
+            gait_phase=phase,
+            touchdown=self.phase.touchdown_this_tick,
+            stride_time_s=stride_time,
+            ankle_angle_rad=alpha,
+            ankle_angle_ref_rad=self.reference.normative_angle_rad,
+            normative_torque_Nm=self.reference.normative_torque_Nm,
+            ankle_torque_ref_Nm=m_ref,
+            ankle_torque_Nm=ankle_torque_Nm(f.prosthesis_torque_Nm, f.bowden_force_N, r_ankle),
+            prosthesis_torque_des_Nm=prosthesis_des,
+            prosthesis_torque_Nm=f.prosthesis_torque_Nm,
+            bowden_force_des_N=bowden_des,
+            bowden_force_N=f.bowden_force_N,
+            knee_torque_Nm=knee_torque_Nm(f.bowden_force_N, self.knee_lever_arm_m),
+            knee_angle_rad=f.knee_angle_rad,
+            shank_angular_velocity_rad_s=f.shank_angular_velocity_rad_s,
+            prosthesis_current_A=i_ankle,
+            bowden_current_A=i_bowden,
+            kappa=kappa,
+        )
