@@ -6,10 +6,12 @@ stiffness k_A = m_user * k_A,norm about the normative angle, on top of the norma
 tables over gait phase for one gait speed; swapping them (a new speed or a lab's own CSV)
 is one attribute assignment, done off the tick path.
 
-Preview: the torque controllers' feedforward loop follows its input with a known delay
-(about 28 ms for 8 Hz). Because the normative part is a known function of the phase, the
-generator also gives a command evaluated `preview_s` ahead, so the delivered torque lines
-up with M_ref of now. preview_s = 0 gives the paper's command exactly.
+Preview (an extension of the paper, docs/control.md): the torque controllers' feedforward
+loop follows its input with a known delay (about 28 ms for 8 Hz). The generator also
+gives a command evaluated `preview_s` ahead: the normative part from the curves at the
+phase `preview_s` later, the user's angle extrapolated with its measured velocity. The
+delivered torque then lines up with M_ref of now. preview_s = 0 gives the paper's
+command exactly.
 Dataflow position: `step controllers`, after the phase estimate.
 """
 
@@ -84,14 +86,15 @@ class ReferenceGenerator:
         return self.normative_torque_Nm + self.stiffness_Nm_per_rad * (ankle_angle_rad - angle_h)
 
     def command_torque_Nm(
-        self, phase: float, stride_time_s: float, ankle_angle_rad: float
+        self,
+        phase: float,
+        stride_time_s: float,
+        ankle_angle_rad: float,
+        ankle_velocity_rad_s: float,
     ) -> float:
-        """Eq. (24) with the normative part `preview_s` ahead; held at the stride's end."""
-        if phase >= 1.0 or self.preview_s <= 0.0:
-            ahead = phase
-        else:
-            ahead = phase + self.preview_s / stride_time_s
+        """Eq. (24) `preview_s` ahead; the phase is not advanced while held at 1."""
+        preview = self.preview_s
+        ahead = phase if phase >= 1.0 else phase + preview / stride_time_s
         angle_h, moment_h = self.table.lookup(ahead)
-        return self.user_mass_kg * moment_h + self.stiffness_Nm_per_rad * (
-            ankle_angle_rad - angle_h
-        )
+        angle = ankle_angle_rad + preview * ankle_velocity_rad_s
+        return self.user_mass_kg * moment_h + self.stiffness_Nm_per_rad * (angle - angle_h)

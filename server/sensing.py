@@ -2,12 +2,15 @@
 
 The prosthesis torque is estimated from the series spring's deflection, as on the real
 device (sec. 2.1), with the nominal spring stiffness and lever ratio; velocities are the
-drives' motor velocities reflected through the gear ratios. Dataflow position: `read
-sensors`.
+drives' motor velocities reflected through the gear ratios. The cable's load position
+x_L = r_knee theta_knee - r_ankle alpha (eq. 6) follows from the knee orthosis and ankle
+encoders. Load velocities and accelerations come from filtered differences of the
+encoders. Dataflow position: `read sensors`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from drivers.interfaces import RigDevices
@@ -30,17 +33,78 @@ class SensorFrame:
     """Motor velocity reflected to the cable (q_B phi_B')."""
     bowden_current_A: float = 0.0
     shank_angular_velocity_rad_s: float = 0.0
+    ankle_velocity_rad_s: float = 0.0
+    ankle_acceleration_rad_s2: float = 0.0
+    cable_path_m: float = 0.0
+    """x_L of eq. (6): r_knee theta_knee - r_ankle alpha."""
+    cable_path_velocity_m_s: float = 0.0
+    cable_path_acceleration_m_s2: float = 0.0
+
+
+class FilteredDerivative:
+    """First and second derivative of a sampled signal through two first-order low-passes.
+
+    The encoders' quantisation makes raw differences useless for accelerations; 40 Hz
+    and 25 Hz keep the delay (about 4 + 6 ms) short against the gait's content.
+    """
+
+    __slots__ = ("_a1", "_a2", "_last", "_period_s", "acceleration", "velocity")
+
+    def __init__(
+        self,
+        period_s: float,
+        velocity_cutoff_Hz: float = 40.0,
+        acceleration_cutoff_Hz: float = 25.0,
+    ) -> None:
+        self._period_s = period_s
+        self._a1 = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff_Hz * period_s)
+        self._a2 = 1.0 - math.exp(-2.0 * math.pi * acceleration_cutoff_Hz * period_s)
+        self._last = 0.0
+        self.velocity = 0.0
+        self.acceleration = 0.0
+
+    def reset(self, value: float) -> None:
+        self._last = value
+        self.velocity = 0.0
+        self.acceleration = 0.0
+
+    def update(self, value: float) -> None:
+        raw = (value - self._last) / self._period_s
+        self._last = value
+        previous = self.velocity
+        self.velocity = previous + self._a1 * (raw - previous)
+        self.acceleration += self._a2 * (
+            (self.velocity - previous) / self._period_s - self.acceleration
+        )
 
 
 class SensorReader:
     """Reads every device once per tick into a reused SensorFrame."""
 
-    __slots__ = ("_ankle_q", "_bowden_q", "_devices", "_spring_k", "frame")
+    __slots__ = (
+        "_ankle_motion",
+        "_ankle_q",
+        "_bowden_q",
+        "_cable_motion",
+        "_devices",
+        "_r_ankle",
+        "_r_knee",
+        "_spring_k",
+        "frame",
+    )
 
     def __init__(
-        self, devices: RigDevices, ankle: AnkleProsthesisParams, bowden: BowdenActuatorParams
+        self,
+        devices: RigDevices,
+        ankle: AnkleProsthesisParams,
+        bowden: BowdenActuatorParams,
+        period_s: float,
     ) -> None:
         self._devices = devices
+        self._r_ankle = bowden.ankle_lever_arm_m
+        self._r_knee = bowden.knee_lever_arm_m
+        self._ankle_motion = FilteredDerivative(period_s)
+        self._cable_motion = FilteredDerivative(period_s)
         self._ankle_q = ankle.gear_ratio_rad_per_rad
         self._spring_k = ankle.spring_stiffness_Nm_per_rad
         self._bowden_q = bowden.gear_ratio_m_per_rad
@@ -62,4 +126,21 @@ class SensorReader:
         f.bowden_velocity_m_s = self._bowden_q * bowden_motor.velocity_rad_s
         f.bowden_current_A = bowden_motor.current_A
         f.shank_angular_velocity_rad_s = d.shank_imu.read().angular_velocity_rad_s
+        f.cable_path_m = self._r_knee * f.knee_angle_rad - self._r_ankle * alpha
+        ankle_motion = self._ankle_motion
+        ankle_motion.update(alpha)
+        f.ankle_velocity_rad_s = ankle_motion.velocity
+        f.ankle_acceleration_rad_s2 = ankle_motion.acceleration
+        cable_motion = self._cable_motion
+        cable_motion.update(f.cable_path_m)
+        f.cable_path_velocity_m_s = cable_motion.velocity
+        f.cable_path_acceleration_m_s2 = cable_motion.acceleration
         return f
+
+    def restart_estimates(self) -> None:
+        """Forget the derivative filters' history (at start, after a fault)."""
+        f = self.read()
+        self._ankle_motion.reset(f.ankle_angle_rad)
+        self._cable_motion.reset(f.cable_path_m)
+        f.ankle_velocity_rad_s = f.ankle_acceleration_rad_s2 = 0.0
+        f.cable_path_velocity_m_s = f.cable_path_acceleration_m_s2 = 0.0

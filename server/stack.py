@@ -66,6 +66,26 @@ class ControlParams:
                 raise ValueError(f"{name}={value!r} is outside [{low:g}, {high:g}]")
 
 
+@dataclass(frozen=True, slots=True)
+class ControllerOptions:
+    """Which extensions of the paper's controller run (docs/control.md); all off = the paper."""
+
+    reference_preview: bool = True
+    """Command eq. (24) ahead by the feedforward loop's delay."""
+    load_motion_compensation: bool = True
+    """Let the motors follow the measured load motion (ankle angle, cable path)."""
+    bowden_path_feedforward: bool = True
+    """Feed the cable's load position x_L, measured by the knee orthosis and ankle
+    encoders, to the Bowden feedforward. The paper's rig could not measure the knee."""
+
+    @classmethod
+    def paper(cls) -> ControllerOptions:
+        """Exactly sec. 4 and 5.1 of Zeiss et al. 2020."""
+        return cls(
+            reference_preview=False, load_motion_compensation=False, bowden_path_feedforward=False
+        )
+
+
 class TorqueController(Protocol):
     def reset(
         self, measured_output: float, measured_velocity: float, load_position: float
@@ -77,11 +97,14 @@ class TorqueController(Protocol):
         measured_output: float,
         measured_velocity: float,
         load_position: float,
+        load_velocity: float,
+        load_acceleration: float,
     ) -> float: ...
 
 
 def build_controllers(
     kind: ControllerKind,
+    options: ControllerOptions,
     ankle: AnkleProsthesisParams,
     bowden: BowdenActuatorParams,
     targets: DesignTargets,
@@ -96,10 +119,16 @@ def build_controllers(
         )
     ankle_design = design_sea_controller(ankle_model, targets)
     bowden_design = design_sea_controller(bowden_model, targets)
+    compensation = options.load_motion_compensation
+    path = options.bowden_path_feedforward
     return (
-        SeaTorqueController(ankle_design, uses_load_angle=True),
-        SeaTorqueController(bowden_design, uses_load_angle=False),
-        ankle_design.feedforward_group_delay_s,
+        SeaTorqueController(
+            ankle_design, uses_load_angle=True, compensates_load_motion=compensation
+        ),
+        SeaTorqueController(
+            bowden_design, uses_load_angle=path, compensates_load_motion=compensation and path
+        ),
+        ankle_design.feedforward_group_delay_s if options.reference_preview else 0.0,
     )
 
 
@@ -115,18 +144,20 @@ class ControlStack:
         reference: ReferenceTable,
         nominal_stride_time_s: float,
         controller: ControllerKind = ControllerKind.FF_PISF,
+        options: ControllerOptions | None = None,
         targets: DesignTargets | None = None,
         phase_config: PhaseEstimatorConfig | None = None,
     ) -> None:
         self.targets = targets or DesignTargets()
         self.devices = devices
         self.params = params
-        self.sensors = SensorReader(devices, ankle, bowden)
+        self.options = options or ControllerOptions()
+        self.sensors = SensorReader(devices, ankle, bowden, self.targets.period_s)
         self.phase = GaitPhaseEstimator(
             phase_config or PhaseEstimatorConfig(), nominal_stride_time_s
         )
         self.ankle_controller, self.bowden_controller, preview_s = build_controllers(
-            controller, ankle, bowden, self.targets
+            controller, self.options, ankle, bowden, self.targets
         )
         self.reference = ReferenceGenerator(
             reference, params.user_mass_kg, params.ankle_stiffness_Nm_per_rad_kg, preview_s
@@ -136,12 +167,13 @@ class ControlStack:
 
     def start(self) -> None:
         """Bumpless start from the rig's present state."""
-        f = self.sensors.read()
+        self.sensors.restart_estimates()
+        f = self.sensors.frame
         self.phase.reset()
         self.ankle_controller.reset(
             f.prosthesis_torque_Nm, f.prosthesis_velocity_rad_s, -f.ankle_angle_rad
         )
-        self.bowden_controller.reset(f.bowden_force_N, f.bowden_velocity_m_s, 0.0)
+        self.bowden_controller.reset(f.bowden_force_N, f.bowden_velocity_m_s, f.cable_path_m)
 
     def step(self, tick: Tick) -> TelemetrySample:
         """One control tick, top to bottom."""
@@ -155,19 +187,27 @@ class ControlStack:
         kappa = self.params.kappa
         r_ankle = self.ankle_lever_arm_m
         m_ref = self.reference.reference_torque_Nm(phase, alpha)
-        m_cmd = self.reference.command_torque_Nm(phase, stride_time, alpha)
+        m_cmd = self.reference.command_torque_Nm(phase, stride_time, alpha, f.ankle_velocity_rad_s)
         # allocation, eq. (25)-(26)
         prosthesis_des = prosthesis_torque_des_Nm(m_ref, kappa)
         bowden_des = bowden_force_des_N(m_ref, kappa, r_ankle)
-        # torque controllers, sec. 4; the ankle's load angle phi_L is -alpha
+        # torque controllers, sec. 4; the ankle's load angle phi_L is -alpha, the
+        # cable's load position is x_L
         i_ankle = self.ankle_controller.step(
             prosthesis_torque_des_Nm(m_cmd, kappa),
             f.prosthesis_torque_Nm,
             f.prosthesis_velocity_rad_s,
             -alpha,
+            -f.ankle_velocity_rad_s,
+            -f.ankle_acceleration_rad_s2,
         )
         i_bowden = self.bowden_controller.step(
-            bowden_force_des_N(m_cmd, kappa, r_ankle), f.bowden_force_N, f.bowden_velocity_m_s, 0.0
+            bowden_force_des_N(m_cmd, kappa, r_ankle),
+            f.bowden_force_N,
+            f.bowden_velocity_m_s,
+            f.cable_path_m,
+            f.cable_path_velocity_m_s,
+            f.cable_path_acceleration_m_s2,
         )
         # write commands
         self.devices.ankle_drive.command_current(i_ankle)

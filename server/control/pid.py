@@ -66,6 +66,8 @@ class PidTorqueController:
         measured_output: float,
         measured_velocity: float,
         load_position: float,
+        load_velocity: float,
+        load_acceleration: float,
     ) -> float:
         g = self.gains
         error = desired_output - measured_output

@@ -10,6 +10,14 @@ Per tick, in output coordinates (Nm and ankle radians, or N and cable metres):
    the feedforward model's states: i_R = k_e^T [M - M_FF, phi' - phi'_FF, x_I];
 3. total current i_c = i_FF + i_R saturated at the current limit; the anti-windup of
    eq. (22) feeds (i - i_c) / (T_aw K_i) into the integrator.
+
+Load-motion compensation (`compensates_load_motion`, an extension of the paper, see
+docs/control.md): when the load moves fast (push-off, a swinging knee pulling the
+cable), the velocity feedback of eq. (14) and (19) on the absolute motor velocity brakes
+the motor that has to follow the load, and the torque collapses. With the load's measured
+velocity v_L and acceleration a_L, the velocity terms act on the spring's deflection
+rate (phi' - v_L) and the feedforward adds the current (d v_L + J a_L) / c that moves
+the rotor along with the load. With the load at rest it is exactly the paper's law.
 Allocation-light: plain floats, no objects made per tick. Dataflow position: `step
 controllers`.
 """
@@ -25,6 +33,7 @@ class SeaTorqueController:
     __slots__ = (
         "_aw",
         "_c",
+        "_compensation",
         "_k",
         "_load_gain",
         "current_A",
@@ -39,7 +48,11 @@ class SeaTorqueController:
         "uses_load_angle",
     )
 
-    def __init__(self, design: SeaDesign, uses_load_angle: bool) -> None:
+    def __init__(
+        self, design: SeaDesign, uses_load_angle: bool, compensates_load_motion: bool
+    ) -> None:
+        if compensates_load_motion and not uses_load_angle:
+            raise ValueError("load-motion compensation needs the measured load position")
         self.design = design
         self.uses_load_angle = uses_load_angle
         (p00, p01), (p10, p11) = design.feedforward_transition
@@ -55,6 +68,12 @@ class SeaTorqueController:
         self._k = design.model.stiffness
         self._aw = 1.0 / (design.antiwindup_time_constant_s * ke2)
         self._load_gain = 1.0 if uses_load_angle else 0.0
+        m = design.model
+        self._compensation = (
+            (1.0, m.damping / m.current_gain, m.inertia / m.current_gain)
+            if compensates_load_motion
+            else (0.0, 0.0, 0.0)
+        )
         self.model_position = 0.0
         self.feedforward_velocity = 0.0
         self.model_output = 0.0
@@ -82,8 +101,14 @@ class SeaTorqueController:
         measured_output: float,
         measured_velocity: float,
         load_position: float,
+        load_velocity: float,
+        load_acceleration: float,
     ) -> float:
-        """One tick: returns the saturated motor current in A."""
+        """One tick: returns the saturated motor current in A.
+
+        Outputs, velocities and loads in output coordinates (see the module docstring);
+        the load's velocity and acceleration matter only with load-motion compensation.
+        """
         (
             p00, p01, p10, p11, gi0, gi1, gl0, gl1, kf0, kf1,
             f, i_ff_sat, ke0, ke1, ke2, i_max, T,
@@ -92,8 +117,11 @@ class SeaTorqueController:
         phi = self.model_position
         w = self.feedforward_velocity
         m_ff = self._k * (phi - load)
+        on, d_per_c, j_per_c = self._compensation
+        v_load = on * load_velocity
         # eq. (14)-(15): feedforward current, saturated at i_FF,sat
-        i_ff = f * desired_output + kf0 * m_ff + kf1 * w
+        i_ff = f * desired_output + kf0 * m_ff + kf1 * (w - v_load)
+        i_ff += d_per_c * v_load + j_per_c * load_acceleration
         if i_ff > i_ff_sat:
             i_ff = i_ff_sat
         elif i_ff < -i_ff_sat:
