@@ -43,6 +43,8 @@ class ReferenceTable:
         """(alpha_H, M_H/m) at a phase; phases past 1 wrap into the next stride."""
         position = (phase % 1.0) * self.samples
         i = int(position)
+        if i >= self.samples:  # a phase a hair below 0 gives 1.0 % 1.0 == 1.0
+            i = self.samples - 1
         frac = position - i
         a, m = self.angle_rad, self.moment_Nm_per_kg
         return a[i] + frac * (a[i + 1] - a[i]), m[i] + frac * (m[i + 1] - m[i])
@@ -93,7 +95,7 @@ class ReferenceGenerator:
         ankle_velocity_rad_s: float,
     ) -> float:
         """Eq. (24) `preview_s` ahead; the phase is not advanced while held at 1."""
-        preview = self.preview_s
+        preview = max(self.preview_s, 0.0)
         ahead = phase if phase >= 1.0 else phase + preview / stride_time_s
         angle_h, moment_h = self.table.lookup(ahead)
         angle = ankle_angle_rad + preview * ankle_velocity_rad_s

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from server.control.sea_controller import saturate_current
 from server.control.sea_model import SeaModel
 
 
@@ -81,8 +82,10 @@ class PidTorqueController:
             + g.derivative_A_s_per_unit * self.derivative
         )
         limit = g.current_limit_A
-        i = limit if i_c > limit else (-limit if i_c < -limit else i_c)
+        i = saturate_current(i_c, limit)
         if i == i_c or (error > 0.0) != (i_c > 0.0):
             self.integrator += error * g.period_s
+        if not -1e12 < self.integrator < 1e12 or self.derivative != self.derivative:
+            self.integrator = self.derivative = self._last_error = 0.0
         self.current_A = i
         return i

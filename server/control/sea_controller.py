@@ -26,6 +26,20 @@ from __future__ import annotations
 
 from server.control.design import SeaDesign
 
+_STATE_BOUND = 1e12
+"""No physical integrator or model state comes near this; past it the input was garbage."""
+
+
+def saturate_current(current_A: float, limit_A: float) -> float:
+    """Clamp to +/- limit; NaN becomes 0 A (a comparison with NaN is always False)."""
+    if current_A > limit_A:
+        return limit_A
+    if current_A < -limit_A:
+        return -limit_A
+    if current_A == current_A:
+        return current_A
+    return 0.0
+
 
 class SeaTorqueController:
     """Feedforward plus PI state feedback for one series-elastic actuator."""
@@ -130,12 +144,18 @@ class SeaTorqueController:
         error = m_ff - measured_output
         i_r = -ke0 * error + ke1 * (measured_velocity - w) + ke2 * self.integrator
         i_c = i_ff + i_r
-        i = i_max if i_c > i_max else (-i_max if i_c < -i_max else i_c)
+        i = saturate_current(i_c, i_max)
         # eq. (17) with the anti-windup of eq. (22)
         self.integrator += T * (error + (i - i_c) * self._aw)
+        if not -_STATE_BOUND < self.integrator < _STATE_BOUND:
+            self.integrator = 0.0  # non-finite input: restart the integrator, never hold NaN
         # eq. (16): advance the feedforward model with the current it commanded
-        self.model_position = p00 * phi + p01 * w + gi0 * i_ff + gl0 * load
-        self.feedforward_velocity = p10 * phi + p11 * w + gi1 * i_ff + gl1 * load
+        phi_next = p00 * phi + p01 * w + gi0 * i_ff + gl0 * load
+        w_next = p10 * phi + p11 * w + gi1 * i_ff + gl1 * load
+        if not (-_STATE_BOUND < phi_next < _STATE_BOUND and -_STATE_BOUND < w_next < _STATE_BOUND):
+            phi_next, w_next = load, 0.0  # restart the model at rest on the load
+        self.model_position = phi_next
+        self.feedforward_velocity = w_next
         self.model_output = m_ff
         self.current_feedforward_A = i_ff
         self.current_feedback_A = i_r
