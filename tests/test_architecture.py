@@ -1,0 +1,207 @@
+"""Dependencies point one way (STYLE.md, item 5), checked on the import statements.
+
+drivers imports nothing of the project; server may use drivers and the message contract
+(biartic.messages, biartic.metrics); console and recordings are bus clients that know only
+that contract. Every import in every .py file is found with `ast`, including imports inside
+functions and under `if TYPE_CHECKING:`, relative imports, and string-literal
+`importlib.import_module(...)` calls.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PROJECT = ("biartic", "bench", "console", "drivers", "recordings", "server", "tools")
+CONTRACT = ("biartic.messages", "biartic.metrics")
+
+
+@dataclass(frozen=True)
+class Rule:
+    package: str
+    allowed: tuple[str, ...]
+    """Project modules (and their submodules) this package may import, besides itself."""
+
+
+RULES = (
+    Rule("drivers", allowed=()),
+    Rule("server", allowed=("drivers", *CONTRACT)),
+    Rule("console", allowed=CONTRACT),
+    Rule("recordings", allowed=CONTRACT),
+)
+
+
+@dataclass(frozen=True)
+class Import:
+    file: Path
+    line: int
+    module: str
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _resolve_relative(importer: str, is_package: bool, level: int, module: str | None) -> str:
+    base = importer.split(".") if is_package else importer.split(".")[:-1]
+    base = base[: len(base) - (level - 1)] if level > 1 else base
+    return ".".join([*base, module] if module else base)
+
+
+def imports_of(source: str, path: Path, module: str) -> Iterator[tuple[int, str]]:
+    """(line, absolute module) of every import in one file's source."""
+    is_package = path.name == "__init__.py"
+    for node in ast.walk(ast.parse(source, filename=str(path))):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom):
+            target = (
+                _resolve_relative(module, is_package, node.level, node.module)
+                if node.level
+                else (node.module or "")
+            )
+            # `from pkg import name` may import the submodule pkg.name
+            for alias in node.names:
+                if alias.name == "*":
+                    yield node.lineno, target
+                else:
+                    yield node.lineno, f"{target}.{alias.name}" if target else alias.name
+        elif (
+            isinstance(node, ast.Call)
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+            and (
+                (isinstance(node.func, ast.Attribute) and node.func.attr == "import_module")
+                or (
+                    isinstance(node.func, ast.Name)
+                    and node.func.id in {"import_module", "__import__"}
+                )
+            )
+        ):
+            yield node.lineno, node.args[0].value
+
+
+def _is_within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def _project_module(module: str) -> str | None:
+    top = module.split(".", maxsplit=1)[0]
+    return module if top in PROJECT else None
+
+
+def violations(rule: Rule, found: list[Import]) -> list[str]:
+    bad = []
+    for imp in found:
+        target = _project_module(imp.module)
+        if target is None or _is_within(target, rule.package):
+            continue
+        # `from biartic import messages` yields biartic.messages; a bare `import biartic`
+        # would run biartic/__init__ and so is not part of the contract either
+        if not any(_is_within(target, allowed) for allowed in rule.allowed):
+            bad.append(f"{imp.file.relative_to(ROOT)}:{imp.line}: imports {imp.module}")
+    return bad
+
+
+def _package_imports(package: str) -> list[Import]:
+    found = []
+    for path in sorted((ROOT / package).rglob("*.py")):
+        module = _module_name(path, ROOT)
+        for line, name in imports_of(path.read_text(encoding="utf-8"), path, module):
+            found.append(Import(path, line, name))
+    return found
+
+
+@pytest.mark.parametrize("rule", RULES, ids=[r.package for r in RULES])
+def test_dependencies_point_one_way(rule: Rule) -> None:
+    assert (ROOT / rule.package / "__init__.py").is_file()
+    bad = violations(rule, _package_imports(rule.package))
+    allowed = ", ".join(rule.allowed) or "nothing"
+    assert not bad, f"{rule.package} may import {allowed} of the project:\n" + "\n".join(bad)
+
+
+def test_the_scan_sees_the_project_imports() -> None:
+    # server uses drivers: a scan that finds nothing would pass every rule
+    found = {imp.module for imp in _package_imports("server")}
+    assert any(_is_within(m, "drivers") for m in found)
+    assert any(_is_within(m, "server") for m in found)
+
+
+# --- the checker itself -----------------------------------------------------------------
+
+CHECKER_CASES = [
+    ("drivers/sim/x.py", "from server.control import design\n", "server.control.design"),
+    ("drivers/sim/x.py", "import console.app as app\n", "console.app"),
+    ("drivers/x.py", "def f():\n    import recordings\n", "recordings"),
+    (
+        "drivers/x.py",
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import bench\n",
+        "bench",
+    ),
+    ("drivers/x.py", "import importlib\nimportlib.import_module('tools.fit')\n", "tools.fit"),
+    ("server/x.py", "from console import viewer\n", "console.viewer"),
+    ("server/x.py", "from biartic import cli\n", "biartic.cli"),
+    ("console/x.py", "from drivers.interfaces import ImuSample\n", "drivers.interfaces.ImuSample"),
+    ("console/x.py", "import server\n", "server"),
+    ("recordings/x.py", "from biartic import report\n", "biartic.report"),
+]
+
+
+def _check_source(relative: str, source: str) -> list[str]:
+    path = ROOT / relative
+    package = relative.split("/", maxsplit=1)[0]
+    rule = next(r for r in RULES if r.package == package)
+    module = _module_name(path, ROOT)
+    found = [Import(path, line, name) for line, name in imports_of(source, path, module)]
+    return violations(rule, found)
+
+
+@pytest.mark.parametrize(("relative", "source", "module"), CHECKER_CASES)
+def test_checker_reports_file_line_and_import(relative: str, source: str, module: str) -> None:
+    bad = _check_source(relative, source)
+    assert len(bad) == 1
+    assert bad[0].startswith(f"{relative}:")
+    assert bad[0].endswith(f"imports {module}")
+
+
+@pytest.mark.parametrize(
+    ("relative", "source"),
+    [
+        ("drivers/sim/x.py", "from drivers.interfaces import MotorDrive\nimport numpy\n"),
+        ("drivers/sim/x.py", "from . import devices\nfrom ..params import shank_imu\n"),
+        ("server/x.py", "from drivers.sim.rig import SimulatedRig\n"),
+        ("server/x.py", "from biartic.messages import TelemetrySample\nimport control\n"),
+        ("server/x.py", "from biartic import metrics\n"),
+        ("server/control/x.py", "from ..normative import curves\nfrom .design import zoh\n"),
+        ("console/x.py", "from biartic.messages import TelemetrySample\nimport msgspec\n"),
+        ("recordings/x.py", "import biartic.metrics\nfrom . import writer\n"),
+    ],
+)
+def test_checker_accepts_allowed_imports(relative: str, source: str) -> None:
+    assert _check_source(relative, source) == []
+
+
+@pytest.mark.parametrize(
+    ("relative", "source", "expected"),
+    [
+        ("server/control/x.py", "from ..normative import curves\n", "server.normative.curves"),
+        ("server/control/__init__.py", "from .design import zoh\n", "server.control.design.zoh"),
+        ("server/control/__init__.py", "from .. import stack\n", "server.stack"),
+        ("drivers/sim/rig.py", "from .plant import *\n", "drivers.sim.plant"),
+    ],
+)
+def test_relative_imports_resolve_to_absolute_modules(
+    relative: str, source: str, expected: str
+) -> None:
+    path = ROOT / relative
+    assert list(imports_of(source, path, _module_name(path, ROOT))) == [(1, expected)]
