@@ -85,7 +85,7 @@ class PidTorqueController:
         i = saturate_current(i_c, limit)
         if i == i_c or (error > 0.0) != (i_c > 0.0):
             self.integrator += error * g.period_s
-        if not -1e12 < self.integrator < 1e12 or self.derivative != self.derivative:
+        if not -1e12 < self.integrator < 1e12 or math.isnan(self.derivative):
             self.integrator = self.derivative = self._last_error = 0.0
         self.current_A = i
         return i

@@ -24,6 +24,8 @@ controllers`.
 
 from __future__ import annotations
 
+import math
+
 from server.control.design import SeaDesign
 
 _STATE_BOUND = 1e12
@@ -36,9 +38,9 @@ def saturate_current(current_A: float, limit_A: float) -> float:
         return limit_A
     if current_A < -limit_A:
         return -limit_A
-    if current_A == current_A:
-        return current_A
-    return 0.0
+    if math.isnan(current_A):
+        return 0.0
+    return current_A
 
 
 class SeaTorqueController:
