@@ -1,0 +1,256 @@
+"""A closed-loop walking run against the simulated rig, as fast as the computer goes.
+
+Builds the world (normative curves, `SimulatedRig`), the reference (normative or a lab's
+CSV) and the `ControlStack`, then runs `for tick in SimulatedClock(...)` with no bus: the
+stack sees only the rig's devices, while the wearer's ground truth is noted beside each
+telemetry sample for the metrics. Dataflow position: the offline counterpart of the
+real-time server's loop; `biartic simulate` and tests drive it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biartic.messages import TelemetrySample
+from biartic.metrics import (
+    StrideMetrics,
+    TelemetryColumns,
+    TruthColumns,
+    columns_from_samples,
+    stride_metrics,
+)
+from drivers.sim.rig import SimRigConfig, SimulatedRig
+from drivers.sim.wearer_params import WearerParams
+from server.clock import SimulatedClock
+from server.control.pid import PidTorqueController
+from server.control.sea_controller import SeaTorqueController
+from server.normative import (
+    AnkleReferenceCurves,
+    GaitCurves,
+    ankle_reference,
+    load_reference_csv,
+    normative_curves,
+)
+from server.reference import ReferenceTable
+from server.stack import (
+    ControllerKind,
+    ControllerOptions,
+    ControlParams,
+    ControlStack,
+    TorqueController,
+)
+
+SIMULATION_RANGES: dict[str, tuple[float, float, str]] = {
+    "speed_m_s": (0.3, 2.0, "m/s"),
+    "kappa": (0.0, 1.0, ""),
+    "stiffness_Nm_per_rad_kg": (0.0, 10.0, "Nm/rad/kg"),
+    "mass_kg": (30.0, 200.0, "kg"),
+    "duration_s": (1.0, 3600.0, "s"),
+    "mismatch": (0.0, 0.5, ""),
+    "loading_factor": (0.0, 1.5, ""),
+}
+"""Accepted [low, high] and unit of each numeric field: those of ControlParams and
+WearerParams, and a run of one second to one hour."""
+
+
+class SimulationConfigError(ValueError):
+    """A SimulationConfig field out of range; `field` names it for the caller's message."""
+
+    def __init__(self, field: str, value: object, problem: str) -> None:
+        super().__init__(f"{field}={value!r} {problem}")
+        self.field = field
+        self.value = value
+        self.problem = problem
+
+
+@dataclass(frozen=True, slots=True)
+class SimulationConfig:
+    """One run: who walks how, with which controller, for how long."""
+
+    speed_m_s: float = 1.0
+    kappa: float = 0.3
+    """Share of plantarflexion torque on the Bowden cable, eq. (25)-(26)."""
+    stiffness_Nm_per_rad_kg: float = 4.0
+    """k_A / m_user of eq. (24)."""
+    mass_kg: float = 85.0
+    duration_s: float = 60.0
+    controller: ControllerKind = ControllerKind.FF_PISF
+    mismatch: float = 0.0
+    """Plant parameters differ from the controllers' nominal ones by up to this fraction."""
+    seed: int = 1
+    loading_factor: float = WearerParams().loading_factor
+    reference_csv: Path | None = None
+    """A lab's own ankle reference instead of the normative one at `speed_m_s`."""
+    paper_exact: bool = False
+    """Run sec. 4 and 5.1 of the paper without biartic's extensions (docs/control.md)."""
+
+    def __post_init__(self) -> None:
+        for name, (low, high, unit) in SIMULATION_RANGES.items():
+            value = getattr(self, name)
+            ok = isinstance(value, float | int) and not isinstance(value, bool)
+            if not (ok and math.isfinite(value) and low <= value <= high):
+                raise SimulationConfigError(
+                    name, value, f"is outside [{low:g}, {high:g}]{' ' + unit if unit else ''}"
+                )
+        # Typed fields, but a config may come from untyped input: check at run time too.
+        controller: object = self.controller
+        if not isinstance(controller, ControllerKind):
+            choices = ", ".join(kind.value for kind in ControllerKind)
+            raise SimulationConfigError("controller", controller, f"is not one of {choices}")
+        seed: object = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise SimulationConfigError("seed", seed, "is not a non-negative integer")
+
+    def to_dict(self) -> dict[str, object]:
+        out = dataclasses.asdict(self)
+        out["controller"] = self.controller.value
+        out["reference_csv"] = None if self.reference_csv is None else str(self.reference_csv)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class SimulationResult:
+    """A run's samples and truth, its metrics and speed, and the designs that ran."""
+
+    config: SimulationConfig
+    samples: list[TelemetrySample]
+    columns: TelemetryColumns
+    truth: TruthColumns
+    metrics: StrideMetrics
+    wall_time_s: float
+    """Of the tick loop alone, without set-up and metrics."""
+    realtime_factor: float
+    """Simulated duration / wall_time_s."""
+    reference_source: str
+    designs: dict[str, dict[str, object]]
+    """The ankle's and the Bowden cable's controller design, as run."""
+
+    def to_dict(self) -> dict[str, object]:
+        """Config, flat metrics and tables, speed and designs; JSON-ready, no NaN."""
+        return {
+            "config": self.config.to_dict(),
+            **self.metrics.to_dict(),
+            "realtime_factor": self.realtime_factor,
+            "wall_time_s": self.wall_time_s,
+            "reference_source": self.reference_source,
+            "designs": self.designs,
+        }
+
+
+def load_reference(config: SimulationConfig) -> AnkleReferenceCurves:
+    """The run's alpha_H, M_H/m; raises ReferenceCurveError for a bad CSV."""
+    if config.reference_csv is not None:
+        return load_reference_csv(config.reference_csv)
+    return ankle_reference(config.speed_m_s)
+
+
+@dataclass(frozen=True, slots=True)
+class Walk:
+    """A rig and the control stack wired to it, started, with what they were built from."""
+
+    rig: SimulatedRig
+    stack: ControlStack
+    curves: GaitCurves
+    reference: AnkleReferenceCurves
+    period_s: float
+
+
+@contextmanager
+def simulated_walk(config: SimulationConfig) -> Iterator[Walk]:
+    """The one place a config becomes a rig and a stack; the rig commands zero on exit."""
+    reference = load_reference(config)
+    curves = normative_curves(config.speed_m_s)
+    wearer = WearerParams(
+        user_mass_kg=config.mass_kg,
+        gait_speed_m_s=config.speed_m_s,
+        loading_factor=config.loading_factor,
+    )
+    rig_config = SimRigConfig(wearer=wearer, seed=config.seed, mismatch=config.mismatch)
+    params = ControlParams(
+        kappa=config.kappa,
+        ankle_stiffness_Nm_per_rad_kg=config.stiffness_Nm_per_rad_kg,
+        user_mass_kg=config.mass_kg,
+        gait_speed_m_s=config.speed_m_s,
+    )
+    with SimulatedRig(rig_config, curves) as rig:
+        stack = ControlStack(
+            rig.devices,
+            rig_config.ankle,
+            rig_config.bowden,
+            params,
+            ReferenceTable(reference),
+            curves.stride_time_s,
+            config.controller,
+            ControllerOptions.paper() if config.paper_exact else ControllerOptions(),
+        )
+        stack.start()
+        yield Walk(rig, stack, curves, reference, rig_config.period_s)
+
+
+def run_simulation(
+    config: SimulationConfig, progress: Callable[[float], None] | None = None
+) -> SimulationResult:
+    """Walk for `config.duration_s`; `progress` gets the fraction done each simulated second."""
+    report = progress if progress is not None else _no_progress
+    samples: list[TelemetrySample] = []
+    truth: list[tuple[float, bool, int]] = []
+    with simulated_walk(config) as walk:
+        clock = SimulatedClock(walk.period_s, config.duration_s, walk.rig.advance)
+        keep, note, step, w = samples.append, truth.append, walk.stack.step, walk.rig.wearer
+        ticks_per_report = round(1.0 / walk.period_s)
+        next_report = 0
+        start_s = time.perf_counter()
+        for tick in clock:
+            keep(step(tick))
+            note((w.phase, w.stance, w.strides_completed))
+            if tick.seq == next_report:
+                report(tick.seq / clock.ticks)
+                next_report += ticks_per_report
+        wall_time_s = time.perf_counter() - start_s
+    report(1.0)
+    columns = columns_from_samples(samples)
+    truth_columns = _truth_columns(truth)
+    toe_off = walk.curves.toe_off_phase
+    return SimulationResult(
+        config=config,
+        samples=samples,
+        columns=columns,
+        truth=truth_columns,
+        metrics=stride_metrics(columns, truth_columns, toe_off_phase=toe_off),
+        wall_time_s=wall_time_s,
+        realtime_factor=clock.ticks * clock.period_s / wall_time_s,
+        reference_source=walk.reference.source,
+        designs={
+            "ankle": _design_dict(walk.stack.ankle_controller),
+            "bowden": _design_dict(walk.stack.bowden_controller),
+        },
+    )
+
+
+def _no_progress(fraction: float) -> None:
+    pass
+
+
+def _truth_columns(rows: list[tuple[float, bool, int]]) -> TruthColumns:
+    phase, stance, strides = (np.array(column) for column in zip(*rows, strict=True))
+    return TruthColumns(
+        phase=phase.astype(np.float64),
+        stance=stance.astype(np.bool_),
+        heel_strike_ticks=(np.flatnonzero(np.diff(strides) > 0) + 1).astype(np.int64),
+    )
+
+
+def _design_dict(controller: TorqueController) -> dict[str, object]:
+    if isinstance(controller, SeaTorqueController):
+        return controller.design.to_dict()
+    if isinstance(controller, PidTorqueController):
+        return dataclasses.asdict(controller.gains)
+    return {}
