@@ -38,32 +38,37 @@ class SeaModel:
     """"Nm" or "N", for reports."""
 
     @classmethod
-    def ankle(cls, p: AnkleProsthesisParams) -> SeaModel:
-        q = p.gear_ratio_rad_per_rad
+    def reflected(
+        cls,
+        name: str,
+        p: AnkleProsthesisParams | BowdenActuatorParams,
+        gear_ratio: float,
+        stiffness: float,
+        output_unit: str,
+    ) -> SeaModel:
+        """The motor's parameters seen through the gear ratio q (J/q^2, d/q^2, c/q)."""
         return cls(
-            name="ankle",
-            inertia=p.motor_inertia_kg_m2 / q**2,
-            damping=p.motor_viscous_Nm_s_per_rad / q**2,
-            current_gain=p.torque_constant_Nm_per_A / q,
-            stiffness=p.spring_stiffness_Nm_per_rad,
-            gear_ratio=q,
+            name=name,
+            inertia=p.motor_inertia_kg_m2 / gear_ratio**2,
+            damping=p.motor_viscous_Nm_s_per_rad / gear_ratio**2,
+            current_gain=p.torque_constant_Nm_per_A / gear_ratio,
+            stiffness=stiffness,
+            gear_ratio=gear_ratio,
             current_limit_A=p.current_limit_A,
-            output_unit="Nm",
+            output_unit=output_unit,
+        )
+
+    @classmethod
+    def ankle(cls, p: AnkleProsthesisParams) -> SeaModel:
+        return cls.reflected(
+            "ankle", p, p.gear_ratio_rad_per_rad, p.spring_stiffness_Nm_per_rad, "Nm"
         )
 
     @classmethod
     def bowden(cls, p: BowdenActuatorParams) -> SeaModel:
-        q = p.gear_ratio_m_per_rad
-        return cls(
-            name="bowden",
-            inertia=p.motor_inertia_kg_m2 / q**2,
-            damping=p.motor_viscous_Nm_s_per_rad / q**2,
-            current_gain=p.torque_constant_Nm_per_A / q,
-            stiffness=p.linearised_stiffness_N_per_m(p.linearisation_force_N),
-            gear_ratio=q,
-            current_limit_A=p.current_limit_A,
-            output_unit="N",
-        )
+        """With the cable stiffness linearised at F_0, eq. (10)."""
+        stiffness = p.linearised_stiffness_N_per_m(p.linearisation_force_N)
+        return cls.reflected("bowden", p, p.gear_ratio_m_per_rad, stiffness, "N")
 
     def state_space(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """(A, b, c^T) of eq. (13), x = [M, phi']."""
