@@ -10,6 +10,24 @@ Dataflow position: `step controllers`, between the reference and the torque cont
 from __future__ import annotations
 
 
+def cable_share(phase: float, handover_start_phase: float, handover_end_phase: float) -> float:
+    """The fraction of kappa the cable keeps: 1 until the push-off moment has fallen to 70 %
+    of its peak, 0 once it is down to 10 % and to the end of the stride (the reference
+    table's phases), a linear handover to the prosthesis between.
+
+    An extension of eq. (25)-(26) (docs/control.md): whatever force the cable still carries
+    at toe-off pulls on the swinging knee, and the cable, the slower of the two actuators,
+    cannot drop a large force in the few tens of ms the moment takes to fall. Phases past 1
+    (a previewed command) wrap into the next stride.
+    """
+    p = phase % 1.0
+    if p <= handover_start_phase:
+        return 1.0
+    if p >= handover_end_phase:
+        return 0.0
+    return (handover_end_phase - p) / (handover_end_phase - handover_start_phase)
+
+
 def prosthesis_torque_des_Nm(reference_torque_Nm: float, kappa: float) -> float:
     """M_P,des = (1 - kappa) M_ref H(M_ref) + M_ref H(-M_ref), eq. (25)."""
     if reference_torque_Nm > 0.0:

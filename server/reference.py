@@ -25,7 +25,15 @@ from server.normative import AnkleReferenceCurves
 class ReferenceTable:
     """alpha_H and M_H/m as plain floats, periodic over phase, for per-tick lookup."""
 
-    __slots__ = ("angle_rad", "moment_Nm_per_kg", "samples", "source")
+    __slots__ = (
+        "angle_rad",
+        "handover_end_phase",
+        "handover_start_phase",
+        "moment_Nm_per_kg",
+        "samples",
+        "source",
+        "swing_start_phase",
+    )
 
     def __init__(self, curves: AnkleReferenceCurves) -> None:
         angle = [float(x) for x in curves.ankle_angle_rad]
@@ -38,6 +46,9 @@ class ReferenceTable:
         self.angle_rad = [*angle, angle[0]]
         self.moment_Nm_per_kg = [*moment, moment[0]]
         self.source = curves.source
+        self.swing_start_phase = falling_phase(moment, UNLOADED_FRACTION)
+        self.handover_start_phase = falling_phase(moment, HANDOVER_START_FRACTION)
+        self.handover_end_phase = falling_phase(moment, HANDOVER_END_FRACTION)
 
     def lookup(self, phase: float) -> tuple[float, float]:
         """(alpha_H, M_H/m) at a phase; phases past 1 wrap into the next stride."""
@@ -50,10 +61,30 @@ class ReferenceTable:
         return a[i] + frac * (a[i + 1] - a[i]), m[i] + frac * (m[i + 1] - m[i])
 
 
+UNLOADED_FRACTION = 0.03
+"""The normative moment is over (toe-off) once it has fallen to this fraction of its peak;
+the swing guide (server/control/swing.py) may take over from there."""
+HANDOVER_START_FRACTION = 0.5
+HANDOVER_END_FRACTION = 0.1
+"""The cable hands its share to the prosthesis while the normative moment falls from 70 %
+to 10 % of its peak (server/allocation.py, `cable_share`)."""
+
+
+def falling_phase(moment_Nm_per_kg: list[float], fraction: float) -> float:
+    """The phase after the moment's peak where it has fallen below `fraction` of the peak."""
+    peak_index = max(range(len(moment_Nm_per_kg)), key=moment_Nm_per_kg.__getitem__)
+    peak = moment_Nm_per_kg[peak_index]
+    for i in range(peak_index, len(moment_Nm_per_kg)):
+        if moment_Nm_per_kg[i] < fraction * peak:
+            return i / len(moment_Nm_per_kg)
+    return 1.0
+
+
 class ReferenceGenerator:
     """Eq. (24) for the present tick, plus the previewed command."""
 
     __slots__ = (
+        "command_phase",
         "normative_angle_rad",
         "normative_torque_Nm",
         "preview_s",
@@ -75,6 +106,7 @@ class ReferenceGenerator:
         self.preview_s = preview_s
         self.normative_angle_rad = 0.0
         self.normative_torque_Nm = 0.0
+        self.command_phase = 0.0
 
     def set_user(self, user_mass_kg: float, stiffness_Nm_per_rad_kg: float) -> None:
         self.user_mass_kg = user_mass_kg
@@ -97,6 +129,7 @@ class ReferenceGenerator:
         """Eq. (24) `preview_s` ahead; the phase is not advanced while held at 1."""
         preview = max(self.preview_s, 0.0)
         ahead = phase if phase >= 1.0 else phase + preview / stride_time_s
+        self.command_phase = ahead
         angle_h, moment_h = self.table.lookup(ahead)
         angle = ankle_angle_rad + preview * ankle_velocity_rad_s
         return self.user_mass_kg * moment_h + self.stiffness_Nm_per_rad * (angle - angle_h)
