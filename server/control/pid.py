@@ -69,6 +69,7 @@ class PidTorqueController:
         load_position: float,
         load_velocity: float,
         load_acceleration: float,
+        bias_current_A: float = 0.0,
     ) -> float:
         g = self.gains
         error = desired_output - measured_output
@@ -80,6 +81,7 @@ class PidTorqueController:
             + g.proportional_A_per_unit * error
             + g.integral_A_per_unit_s * self.integrator
             + g.derivative_A_s_per_unit * self.derivative
+            + bias_current_A
         )
         limit = g.current_limit_A
         i = saturate_current(i_c, limit)

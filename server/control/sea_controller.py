@@ -119,6 +119,7 @@ class SeaTorqueController:
         load_position: float,
         load_velocity: float,
         load_acceleration: float,
+        bias_current_A: float = 0.0,
     ) -> float:
         """One tick: returns the saturated motor current in A.
 
@@ -145,7 +146,7 @@ class SeaTorqueController:
         # eq. (19) on the error to the feedforward model's states
         error = m_ff - measured_output
         i_r = -ke0 * error + ke1 * (measured_velocity - w) + ke2 * self.integrator
-        i_c = i_ff + i_r
+        i_c = i_ff + i_r + bias_current_A
         i = saturate_current(i_c, i_max)
         # eq. (17) with the anti-windup of eq. (22)
         self.integrator += T * (error + (i - i_c) * self._aw)
