@@ -1,7 +1,8 @@
 """The control stack of one rig, wired once: this file reads as the tick's dataflow.
 
-read sensors -> gait phase (eq. 23) -> reference torque (eq. 24) -> allocation (eq. 25-26)
--> two torque controllers (sec. 4) -> write motor currents -> one telemetry sample.
+read sensors -> gait phase (eq. 23) -> reference torque (eq. 24) -> swing or stance ->
+allocation (eq. 25-26) -> two torque controllers (sec. 4), or in swing the swing guide ->
+write motor currents -> one telemetry sample.
 The stack knows the rig only through `drivers.interfaces.RigDevices`: it runs unchanged
 against the simulated rig and the CAN rig. Dataflow position: the loop body.
 """
@@ -20,17 +21,20 @@ from drivers.params.bowden_actuator import BowdenActuatorParams
 from server.allocation import (
     ankle_torque_Nm,
     bowden_force_des_N,
+    cable_share,
     knee_torque_Nm,
     prosthesis_torque_des_Nm,
 )
 from server.clock import Tick
+from server.control.cable_spring import CableSpringLinearisation
 from server.control.design import DesignTargets, design_sea_controller
 from server.control.pid import PidGains, PidTorqueController
 from server.control.sea_controller import SeaTorqueController
 from server.control.sea_model import SeaModel
+from server.control.swing import SwingGuide, SwingGuideGains
 from server.phase import GaitPhaseEstimator, PhaseEstimatorConfig
-from server.reference import ReferenceGenerator, ReferenceTable
-from server.sensing import SensorReader
+from server.reference import UNLOADED_FRACTION, ReferenceGenerator, ReferenceTable
+from server.sensing import SensorFrame, SensorReader
 
 
 class ControllerKind(StrEnum):
@@ -77,12 +81,26 @@ class ControllerOptions:
     bowden_path_feedforward: bool = True
     """Feed the cable's load position x_L, measured by the knee orthosis and ankle
     encoders, to the Bowden feedforward. The paper's rig could not measure the knee."""
+    cable_spring_linearisation: bool = True
+    """Let the Bowden controller work on the cable's deflection, so its linear design
+    holds at every force (server/control/cable_spring.py)."""
+    cable_handover: bool = True
+    """Hand the cable's share to the prosthesis while the push-off moment falls, so the
+    cable is unloaded at toe-off (server/allocation.py, `cable_share`)."""
+    swing_guide: bool = True
+    """In swing, guide the prosthesis to the normative angle by motor position and keep
+    the cable slack (server/control/swing.py), instead of tracking eq. (24) as a torque."""
 
     @classmethod
     def paper(cls) -> ControllerOptions:
         """Exactly sec. 4 and 5.1 of Zeiss et al. 2020."""
         return cls(
-            reference_preview=False, load_motion_compensation=False, bowden_path_feedforward=False
+            reference_preview=False,
+            load_motion_compensation=False,
+            bowden_path_feedforward=False,
+            cable_spring_linearisation=False,
+            cable_handover=False,
+            swing_guide=False,
         )
 
 
@@ -99,6 +117,7 @@ class TorqueController(Protocol):
         load_position: float,
         load_velocity: float,
         load_acceleration: float,
+        bias_current_A: float = 0.0,
     ) -> float: ...
 
 
@@ -162,6 +181,25 @@ class ControlStack:
         self.reference = ReferenceGenerator(
             reference, params.user_mass_kg, params.ankle_stiffness_Nm_per_rad_kg, preview_s
         )
+        self.cable_spring = (
+            CableSpringLinearisation(bowden, SeaModel.bowden(bowden))
+            if self.options.cable_spring_linearisation and controller is ControllerKind.FF_PISF
+            else None
+        )
+        ankle_model = SeaModel.ankle(ankle)
+        self.swing_guide = SwingGuide(
+            ankle_model, SwingGuideGains.for_model(ankle_model), self.targets.period_s
+        )
+        self.swing_start_phase = reference.swing_start_phase if self.options.swing_guide else 2.0
+        self.handover_phases = (
+            (reference.handover_start_phase, reference.handover_end_phase)
+            if self.options.cable_handover
+            else (2.0, 3.0)
+        )
+        self.swing_entry_torque_Nm = (
+            UNLOADED_FRACTION * params.user_mass_kg * max(reference.moment_Nm_per_kg)
+        )
+        self.previous_reference_torque_Nm = 0.0
         self.ankle_lever_arm_m = bowden.ankle_lever_arm_m
         self.knee_lever_arm_m = bowden.knee_lever_arm_m
 
@@ -170,10 +208,55 @@ class ControlStack:
         self.sensors.restart_estimates()
         f = self.sensors.frame
         self.phase.reset()
+        self.swing_guide.leave()
         self.ankle_controller.reset(
             f.prosthesis_torque_Nm, f.prosthesis_velocity_rad_s, -f.ankle_angle_rad
         )
         self.bowden_controller.reset(f.bowden_force_N, f.bowden_velocity_m_s, f.cable_path_m)
+
+    def _update_swing(self, phase: float, m_ref: float, f: SensorFrame) -> bool:
+        """Swing from the reference's toe-off, once M_ref is down (or has bottomed out),
+        to touchdown or the phase held at 1; hands over bumplessly both ways."""
+        guide = self.swing_guide
+        previous_m_ref = self.previous_reference_torque_Nm
+        self.previous_reference_torque_Nm = m_ref
+        swing = self.swing_start_phase <= phase < 1.0 and (
+            guide.active or m_ref <= self.swing_entry_torque_Nm or m_ref > previous_m_ref
+        )
+        if swing and not guide.active:
+            guide.enter(
+                self.reference.normative_angle_rad, f.ankle_angle_rad, f.prosthesis_torque_Nm
+            )
+        elif guide.active and not swing:
+            guide.leave()
+            self.ankle_controller.reset(
+                f.prosthesis_torque_Nm, f.prosthesis_velocity_rad_s, -f.ankle_angle_rad
+            )
+        return swing
+
+    def _cable_share(self, phase: float) -> float:
+        start, end = self.handover_phases
+        return cable_share(phase, start, end)
+
+    def _step_bowden(self, force_command_N: float, f: SensorFrame) -> float:
+        """The Bowden controller, on the cable's deflection when the spring is linearised."""
+        force = f.bowden_force_N
+        spring = self.cable_spring
+        bias_A = 0.0
+        if spring is not None:
+            force_command_N = spring.linear_force_N(force_command_N)
+            linear_force = spring.linear_force_N(force)
+            bias_A = spring.bias_current_A(force, linear_force)
+            force = linear_force
+        return self.bowden_controller.step(
+            force_command_N,
+            force,
+            f.bowden_velocity_m_s,
+            f.cable_path_m,
+            f.cable_path_velocity_m_s,
+            f.cable_path_acceleration_m_s2,
+            bias_A,
+        )
 
     def step(self, tick: Tick) -> TelemetrySample:
         """One control tick, top to bottom."""
@@ -188,27 +271,33 @@ class ControlStack:
         r_ankle = self.ankle_lever_arm_m
         m_ref = self.reference.reference_torque_Nm(phase, alpha)
         m_cmd = self.reference.command_torque_Nm(phase, stride_time, alpha, f.ankle_velocity_rad_s)
-        # allocation, eq. (25)-(26)
-        prosthesis_des = prosthesis_torque_des_Nm(m_ref, kappa)
-        bowden_des = bowden_force_des_N(m_ref, kappa, r_ankle)
-        # torque controllers, sec. 4; the ankle's load angle phi_L is -alpha, the
-        # cable's load position is x_L
-        i_ankle = self.ankle_controller.step(
-            prosthesis_torque_des_Nm(m_cmd, kappa),
-            f.prosthesis_torque_Nm,
-            f.prosthesis_velocity_rad_s,
-            -alpha,
-            -f.ankle_velocity_rad_s,
-            -f.ankle_acceleration_rad_s2,
-        )
-        i_bowden = self.bowden_controller.step(
-            bowden_force_des_N(m_cmd, kappa, r_ankle),
-            f.bowden_force_N,
-            f.bowden_velocity_m_s,
-            f.cable_path_m,
-            f.cable_path_velocity_m_s,
-            f.cable_path_acceleration_m_s2,
-        )
+        # swing (an extension, docs/control.md): the guide holds alpha_H, the cable is slack
+        swing = self._update_swing(phase, m_ref, f)
+        # allocation, eq. (25)-(26), with the cable's share handed to the prosthesis at
+        # push-off; in swing the prosthesis carries all of M_ref
+        allocated_kappa = 0.0 if swing else kappa * self._cable_share(phase)
+        command_kappa = 0.0 if swing else kappa * self._cable_share(self.reference.command_phase)
+        prosthesis_des = prosthesis_torque_des_Nm(m_ref, allocated_kappa)
+        bowden_des = bowden_force_des_N(m_ref, allocated_kappa, r_ankle)
+        # torque controllers, sec. 4 (or the swing guide); the ankle's load angle phi_L
+        # is -alpha, the cable's load position is x_L
+        if swing:
+            i_ankle = self.swing_guide.step(
+                self.reference.normative_angle_rad,
+                alpha,
+                f.prosthesis_torque_Nm,
+                f.prosthesis_velocity_rad_s,
+            )
+        else:
+            i_ankle = self.ankle_controller.step(
+                prosthesis_torque_des_Nm(m_cmd, command_kappa),
+                f.prosthesis_torque_Nm,
+                f.prosthesis_velocity_rad_s,
+                -alpha,
+                -f.ankle_velocity_rad_s,
+                -f.ankle_acceleration_rad_s2,
+            )
+        i_bowden = self._step_bowden(bowden_force_des_N(m_cmd, command_kappa, r_ankle), f)
         # write commands
         self.devices.ankle_drive.command_current(i_ankle)
         self.devices.bowden_drive.command_current(i_bowden)

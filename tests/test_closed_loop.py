@@ -97,16 +97,22 @@ def test_fig8_swing_angle_follows_the_normative_angle(paper_case: SimulationResu
 
 
 def test_fig8_bowden_errors_are_largest_in_early_stance(paper_case: SimulationResult) -> None:
+    """Early stance: the fast dorsiflexion slackens the cable, and the force does not follow
+    its (small) demand; at high assistance it does. Relative to the demand, as Fig. 8 shows
+    it; in Nm the two are alike since the extensions (docs/control.md)."""
     c, truth = paper_case.columns, paper_case.truth
     ev = _evaluated(paper_case)
     error = c.bowden_force_N - c.bowden_force_des_N
-    early = ev & truth.stance & (truth.phase < 0.15)
+    early = ev & truth.stance & (truth.phase < 0.15) & (c.bowden_force_des_N > 0.0)
     assisting = ev & (
         c.bowden_force_des_N >= 0.5 * _n(paper_case.metrics.summary.bowden_force_peak_N)
     )
-    early_rms = float(np.sqrt(np.mean(error[early] ** 2)))
-    assisting_rms = float(np.sqrt(np.mean(error[assisting] ** 2)))
-    assert early_rms > assisting_rms
+
+    def relative_rms(selected: NDArray[np.bool_]) -> float:
+        demand = float(np.sqrt(np.mean(c.bowden_force_des_N[selected] ** 2)))
+        return float(np.sqrt(np.mean(error[selected] ** 2))) / demand
+
+    assert relative_rms(early) > 3.0 * relative_rms(assisting)
 
 
 def test_fig8_less_loading_gives_a_smaller_stance_angle() -> None:
@@ -156,24 +162,28 @@ def test_pid_baseline_walks_within_current_limits() -> None:
 
 
 @pytest.mark.parametrize("speed_m_s", [0.8, 1.6])
-@pytest.mark.parametrize("kappa", [0.0, 1.0])
+@pytest.mark.parametrize("kappa", [0.0, 0.5, 1.0])
 @pytest.mark.parametrize("mass_kg", [50.0, 120.0])
-def test_corners_of_the_operating_range_walk_stably(
+def test_corners_of_the_operating_range_meet_the_paper_case_targets(
     speed_m_s: float, kappa: float, mass_kg: float
 ) -> None:
-    """Stable, every stride detected, currents finite and within limits, torque tracked.
-
-    The bound here is a stability guard, not the paper case's target: across the range
-    the prosthesis RMSE is 2-8 % of the peak (docs/control.md).
-    """
+    """The paper case's targets hold across 0.8-1.6 m/s, kappa 0-1 and 50-120 kg, with
+    every stride detected and the currents finite and within their limits."""
     config = SimulationConfig(speed_m_s=speed_m_s, kappa=kappa, mass_kg=mass_kg, duration_s=15.0)
     result = run_simulation(config)
-    summary, touchdowns = result.metrics.summary, result.metrics.touchdowns
+    m, touchdowns = result.metrics.summary, result.metrics.touchdowns
     assert touchdowns is not None
     assert touchdowns.missed_touchdowns == 0
     assert touchdowns.extra_touchdowns == 0
+    assert _n(touchdowns.touchdown_offset_ms_sd) <= 10.0
     currents = np.array([(s.prosthesis_current_A, s.bowden_current_A) for s in result.samples])
     assert np.all(np.isfinite(currents))
     assert np.abs(currents[:, 0]).max() <= 30.0
     assert np.abs(currents[:, 1]).max() <= 40.0
-    assert _n(summary.prosthesis_torque_rmse_Nm) < 0.10 * _n(summary.ankle_torque_peak_Nm)
+    peak = _n(m.ankle_torque_peak_Nm)
+    assert _n(m.ankle_torque_rmse_Nm) <= 0.05 * peak
+    assert _n(m.prosthesis_torque_rmse_Nm) <= 0.03 * peak
+    if kappa > 0.0:
+        assert _n(m.bowden_force_rmse_N) <= 0.05 * _n(m.bowden_force_peak_N)
+    assert _n(m.swing_knee_torque_max_Nm) < 4.0
+    assert _n(m.swing_knee_torque_rms_Nm) < 1.6
