@@ -1,4 +1,4 @@
-"""The bus contract: one declaration per message.
+"""The bus contract: one declaration per message, and the telemetry decoder.
 
 Each struct here is the payload of one message kind; the same declaration gives the JSON
 on the bus, the JSON schema in recordings and the console's decoder. Every field carries
@@ -49,3 +49,105 @@ class TelemetrySample(msgspec.Struct, frozen=True, kw_only=True):
     prosthesis_current_A: float
     bowden_current_A: float
     kappa: float
+    """kappa as applied this tick (slewed towards the requested value)."""
+    tick_monotonic_ns: int = 0
+    """CLOCK_MONOTONIC at the tick's wake-up (0 in offline simulation); comparable across
+    processes of one machine, for latency measurements."""
+
+
+class LoopTiming(msgspec.Struct, frozen=True, kw_only=True):
+    """Wake-up lateness of the control loop against its absolute deadlines."""
+
+    ticks: int
+    lateness_p50_us: float
+    lateness_p99_us: float
+    lateness_max_us: float
+    overruns: int
+    """Ticks that woke later than the overrun threshold."""
+    compute_p99_us: float
+    """Time from wake-up to the commands written."""
+
+
+class ParamInfo(msgspec.Struct, frozen=True, kw_only=True):
+    """One operator parameter: its value, unit and allowed range."""
+
+    value: float
+    unit: str
+    min: float
+    max: float
+    applied: float | None = None
+    """The value the loop runs with now, where it is slewed towards `value`."""
+
+
+class Status(msgspec.Struct, frozen=True, kw_only=True):
+    """The server's state, published at least once a second on biartic/<rig>/status."""
+
+    rig: str
+    server_version: str
+    state: str
+    """idle, running, stopping, estop or fault."""
+    faults: list[str]
+    """Latched faults, each `code: detail`; empty unless state is fault (or estop after
+    a fault)."""
+    params: dict[str, ParamInfo]
+    seq: int
+    """The newest tick published."""
+    uptime_s: float
+    loop_last_second: LoopTiming
+    loop_since_start: LoopTiming
+    realtime: dict[str, str]
+    """How the loop process was set up: scheduler, cpu, memory lock, with any warning."""
+    drivers: dict[str, str]
+    """Driver health: `kind` (simulated or can), `health` (ok or fault) and
+    `newest_sample_age_ms` (age of the oldest device's newest sample)."""
+    telemetry_dropped: int
+    """Samples the publisher could not keep up with (0 in normal operation)."""
+    consoles: int
+    """Operator consoles whose heartbeat is current (within the deadman timeout, or 2 s
+    without a deadman)."""
+    deadman_timeout_s: float | None
+
+
+class Event(msgspec.Struct, frozen=True, kw_only=True):
+    """One thing that happened, on biartic/<rig>/events, with the tick it happened at."""
+
+    seq: int
+    kind: str
+    """state, fault, param, marker or command."""
+    detail: str
+    t_s: float
+    old: dict[str, float] | None = None
+    new: dict[str, float] | None = None
+    who: str = ""
+    state: str = ""
+
+
+class Reply(msgspec.Struct, frozen=True, kw_only=True):
+    """The reply of a command query: ok, or an error that says why."""
+
+    ok: bool
+    state: str
+    error: str = ""
+    seq: int = 0
+
+
+def decode_telemetry(payload: bytes) -> list[TelemetrySample]:
+    """The samples of one telemetry message (a JSON array of consecutive samples).
+
+    JSON has no NaN: a non-finite reading (a broken sensor, the tick it faults) is sent
+    as null, and comes back here as NaN. Raises msgspec.ValidationError or DecodeError
+    for anything that is not telemetry.
+    """
+    rows = msgspec.json.decode(payload)
+    if not isinstance(rows, list):
+        raise msgspec.ValidationError("telemetry must be a JSON array of samples")
+    return [
+        msgspec.convert(
+            {k: _NAN if v is None else v for k, v in row.items()} if isinstance(row, dict) else row,
+            TelemetrySample,
+        )
+        for row in rows
+    ]
+
+
+_NAN = float("nan")

@@ -18,7 +18,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = ("biartic", "bench", "console", "drivers", "recordings", "server", "tools")
-CONTRACT = ("biartic.messages", "biartic.metrics")
+CONTRACT = ("biartic.messages", "biartic.metrics", "biartic.bus")
 
 
 @dataclass(frozen=True)

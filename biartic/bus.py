@@ -1,0 +1,106 @@
+"""The bus: key expressions of biartic/<rig>/... and explicit Zenoh configurations.
+
+Shared by the server and every client (console, recorder, a lab's script), so the keys
+are spelled once. Zenoh's default configuration listens on all interfaces and scouts by
+multicast; biartic never uses it: every session is built here, peer mode, explicit
+endpoints, multicast scouting off. docs/bus.md is the contract in prose.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+
+import zenoh
+
+DEFAULT_RIG = "demo"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+"""Where the embedded server listens and where clients connect by default."""
+SERVER_VERSION = "0.3.0"
+
+_RIG_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def check_rig_name(rig: str) -> str:
+    """A rig name is one key chunk: letters, digits, '-' and '_', at most 64."""
+    if not _RIG_NAME.match(rig):
+        raise ValueError(f"rig name {rig!r} must be 1-64 letters, digits, '-' or '_'")
+    return rig
+
+
+@dataclass(frozen=True, slots=True)
+class RigKeys:
+    """Every key of one rig."""
+
+    rig: str
+
+    def __post_init__(self) -> None:
+        check_rig_name(self.rig)
+
+    def _key(self, leaf: str) -> str:
+        return f"biartic/{self.rig}/{leaf}"
+
+    @property
+    def telemetry(self) -> str:
+        return self._key("telemetry")
+
+    @property
+    def status(self) -> str:
+        return self._key("status")
+
+    @property
+    def events(self) -> str:
+        return self._key("events")
+
+    @property
+    def params(self) -> str:
+        return self._key("params")
+
+    @property
+    def command(self) -> str:
+        return self._key("command")
+
+    @property
+    def alive(self) -> str:
+        """The server's liveliness token."""
+        return self._key("alive")
+
+    def heartbeat(self, console_id: str) -> str:
+        return self._key(f"heartbeat/{check_rig_name(console_id)}")
+
+    @property
+    def heartbeats(self) -> str:
+        return self._key("heartbeat/*")
+
+
+ALL_SERVERS = "biartic/*/alive"
+"""Liveliness key expression that matches every rig's server."""
+
+
+def rig_of_alive_key(key: str) -> str | None:
+    parts = key.split("/")
+    if len(parts) == 3 and parts[0] == "biartic" and parts[2] == "alive":
+        return parts[1]
+    return None
+
+
+def zenoh_config_json(
+    listen: list[str] | None = None, connect: list[str] | None = None
+) -> dict[str, object]:
+    """The one configuration biartic uses: peer mode, these endpoints, no multicast."""
+    return {
+        "mode": "peer",
+        "listen/endpoints": list(listen or []),
+        "connect/endpoints": list(connect or []),
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": True,
+    }
+
+
+def zenoh_config(listen: list[str] | None = None, connect: list[str] | None = None) -> zenoh.Config:
+    """A zenoh.Config built from `zenoh_config_json`."""
+    config = zenoh.Config()
+    for key, value in zenoh_config_json(listen, connect).items():
+        config.insert_json5(key, json.dumps(value))
+    return config
