@@ -8,9 +8,14 @@ writes only motor currents; it never sees simulator internals. Dataflow position
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol, Self
+
+
+class DriverNotAnsweringError(RuntimeError):
+    """A device did not answer in time (a CAN node gone silent, a cable pulled)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,3 +103,6 @@ class RigDevices:
     bowden_force_sensor: ForceSensor
     knee_encoder: AngleSensor
     shank_imu: Imu
+    sample_age_s: Callable[[], float] = lambda: 0.0
+    """Age of the oldest of the devices' newest samples: a CAN driver's time since the
+    last frame of its slowest node. Read once per tick, after the readings."""
