@@ -18,6 +18,8 @@ class Tick:
     """Consecutive tick number from 0."""
     t_s: float
     """Time of the tick since the loop started."""
+    monotonic_ns: int = 0
+    """CLOCK_MONOTONIC at the tick's wake-up in the real-time server; 0 offline."""
 
 
 class SimulatedClock:

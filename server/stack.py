@@ -44,6 +44,15 @@ class ControllerKind(StrEnum):
     """Baseline PID with static feedforward."""
 
 
+CONTROL_PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "kappa": (0.0, 1.0),
+    "ankle_stiffness_Nm_per_rad_kg": (0.0, 10.0),
+    "user_mass_kg": (30.0, 200.0),
+    "gait_speed_m_s": (0.3, 2.0),
+}
+"""[low, high] of each operator parameter; the server's bus enforces the same."""
+
+
 @dataclass(frozen=True, slots=True)
 class ControlParams:
     """The parameters an operator tunes; the server validates them."""
@@ -57,15 +66,13 @@ class ControlParams:
     """Selects the normative curves and the nominal stride time."""
 
     def __post_init__(self) -> None:
-        for name, low, high in (
-            ("kappa", 0.0, 1.0),
-            ("ankle_stiffness_Nm_per_rad_kg", 0.0, 10.0),
-            ("user_mass_kg", 30.0, 200.0),
-            ("gait_speed_m_s", 0.3, 2.0),
-        ):
+        for name, (low, high) in CONTROL_PARAM_RANGES.items():
             value = getattr(self, name)
             if not (
-                isinstance(value, float | int) and math.isfinite(value) and low <= value <= high
+                isinstance(value, float | int)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and low <= value <= high
             ):
                 raise ValueError(f"{name}={value!r} is outside [{low:g}, {high:g}]")
 
@@ -102,6 +109,12 @@ class ControllerOptions:
             cable_handover=False,
             swing_guide=False,
         )
+
+
+class CurrentGate(Protocol):
+    def apply(self, prosthesis_A: float, bowden_A: float, f: SensorFrame) -> tuple[float, float]:
+        """The currents the drives get."""
+        ...
 
 
 class TorqueController(Protocol):
@@ -190,18 +203,34 @@ class ControlStack:
         self.swing_guide = SwingGuide(
             ankle_model, SwingGuideGains.for_model(ankle_model), self.targets.period_s
         )
-        self.swing_start_phase = reference.swing_start_phase if self.options.swing_guide else 2.0
-        self.handover_phases = (
-            (reference.handover_start_phase, reference.handover_end_phase)
-            if self.options.cable_handover
-            else (2.0, 3.0)
-        )
-        self.swing_entry_torque_Nm = (
-            UNLOADED_FRACTION * params.user_mass_kg * max(reference.moment_Nm_per_kg)
-        )
+        self.swing_start_phase = 2.0
+        self.handover_phases = (2.0, 3.0)
+        self.swing_entry_torque_Nm = 0.0
+        self.set_reference(reference)
         self.previous_reference_torque_Nm = 0.0
+        self.gate: CurrentGate | None = None
+        """The real-time server's safety gate (server/safety.py); None offline."""
         self.ankle_lever_arm_m = bowden.ankle_lever_arm_m
         self.knee_lever_arm_m = bowden.knee_lever_arm_m
+
+    def set_reference(self, reference: ReferenceTable) -> None:
+        """Walk by other normative curves (a new speed, a lab's CSV) from the next tick."""
+        self.reference.table = reference
+        if self.options.swing_guide:
+            self.swing_start_phase = reference.swing_start_phase
+        if self.options.cable_handover:
+            self.handover_phases = (reference.handover_start_phase, reference.handover_end_phase)
+        self._update_swing_entry()
+
+    def set_params(self, params: ControlParams) -> None:
+        """New operator parameters from the next tick (the server slews kappa and k_A)."""
+        self.params = params
+        self.reference.set_user(params.user_mass_kg, params.ankle_stiffness_Nm_per_rad_kg)
+        self._update_swing_entry()
+
+    def _update_swing_entry(self) -> None:
+        peak = max(self.reference.table.moment_Nm_per_kg)
+        self.swing_entry_torque_Nm = UNLOADED_FRACTION * self.params.user_mass_kg * peak
 
     def start(self) -> None:
         """Bumpless start from the rig's present state."""
@@ -298,7 +327,10 @@ class ControlStack:
                 -f.ankle_acceleration_rad_s2,
             )
         i_bowden = self._step_bowden(bowden_force_des_N(m_cmd, command_kappa, r_ankle), f)
-        # write commands
+        # write commands, through the safety gate when the server has one
+        gate = self.gate
+        if gate is not None:
+            i_ankle, i_bowden = gate.apply(i_ankle, i_bowden, f)
         self.devices.ankle_drive.command_current(i_ankle)
         self.devices.bowden_drive.command_current(i_bowden)
         # publish: joint torques of eq. (27)-(28)
@@ -323,4 +355,5 @@ class ControlStack:
             prosthesis_current_A=i_ankle,
             bowden_current_A=i_bowden,
             kappa=kappa,
+            tick_monotonic_ns=tick.monotonic_ns,
         )
