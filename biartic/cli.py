@@ -1,4 +1,4 @@
-"""The `biartic` command line: `biartic design`, `biartic simulate`.
+"""The `biartic` command line: `biartic design`, `simulate`, `server`, `up`.
 
 Dataflow position: the outermost entry point; each subcommand lives in
 `biartic.commands` and returns the process's exit status. Argument errors exit with
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from biartic.commands import design, simulate
+from biartic.commands import design, server, simulate, up
 from biartic.commands.arguments import OneLineErrorParser
 
 Command = Callable[[argparse.Namespace], int]
@@ -24,6 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
     design.register(subparsers)
     simulate.register(subparsers)
+    server.register(subparsers)
+    up.register(subparsers)
     return parser
 
 

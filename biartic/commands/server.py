@@ -1,0 +1,99 @@
+"""`biartic server`: the control server of one rig on the bus (server/app.py).
+
+    biartic server [--sim | --config RIG.toml] [--rig NAME] [--listen ENDPOINT]...
+                   [--connect ENDPOINT]... [--deadman SECONDS] [--no-realtime]
+
+The default is the embedded one: the simulated rig, Zenoh in peer mode listening on
+tcp/127.0.0.1:7447, no router. A config file's errors name the file and the field and
+exit with status 2. Dataflow position: entry point of the server process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from pathlib import Path
+
+import zenoh
+
+from biartic.bus import DEFAULT_ENDPOINT, check_rig_name
+from biartic.commands.arguments import Subparsers, finite_float
+from server.app import ControlServer, LoopProcessError, ServerOptions
+from server.rig_config import RigConfigError, load_rig_config
+from server.rig_loop import RigSpec
+
+
+def register(subparsers: Subparsers) -> None:
+    parser = subparsers.add_parser("server", help="run the control server of a rig on the bus")
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--sim", action="store_true", help="the simulated rig (the default)")
+    source.add_argument("--config", type=Path, metavar="RIG.toml", help="a rig config file")
+    parser.add_argument("--rig", help="rig name, the <rig> of biartic/<rig>/ (default: demo)")
+    parser.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"Zenoh endpoint to listen on (default {DEFAULT_ENDPOINT}); repeatable",
+    )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        default=[],
+        help="Zenoh endpoint (peer or router) to connect to; repeatable",
+    )
+    parser.add_argument(
+        "--deadman",
+        type=finite_float,
+        metavar="SECONDS",
+        help="fault when every console's heartbeat has been gone this long",
+    )
+    parser.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="do not ask for SCHED_FIFO, a pinned CPU, locked memory",
+    )
+    parser.add_argument("--cpu", type=int, help="CPU to pin the loop to (default: the last)")
+    parser.set_defaults(run=run)
+
+
+def server_options(args: argparse.Namespace) -> ServerOptions:
+    """The options from the arguments; raises RigConfigError or ValueError."""
+    spec = load_rig_config(args.config) if args.config is not None else RigSpec()
+    if args.rig is not None:
+        spec = dataclasses.replace(spec, rig=check_rig_name(args.rig))
+    if args.deadman is not None:
+        if args.deadman <= 0.0:
+            raise ValueError(f"--deadman {args.deadman:g} must be positive")
+        spec = dataclasses.replace(
+            spec, limits=dataclasses.replace(spec.limits, deadman_timeout_s=args.deadman)
+        )
+    if args.no_realtime:
+        spec = dataclasses.replace(spec, realtime=False)
+    if args.cpu is not None:
+        if args.cpu not in os.sched_getaffinity(0):
+            raise ValueError(f"--cpu {args.cpu} is not one of this process's CPUs")
+        spec = dataclasses.replace(spec, cpu=args.cpu)
+    listen = tuple(args.listen) if args.listen else (DEFAULT_ENDPOINT,)
+    return ServerOptions(spec=spec, listen=listen, connect=tuple(args.connect))
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        options = server_options(args)
+    except (RigConfigError, ValueError) as error:
+        print(f"biartic server: error: {error}", file=sys.stderr)
+        return 2
+    try:
+        return ControlServer(options).run()
+    except LoopProcessError as error:
+        print(f"biartic server: error: {error}", file=sys.stderr)
+        return 1
+    except zenoh.ZError as error:  # e.g. the listen endpoint is taken by another server
+        endpoints = ", ".join(options.listen)
+        print(
+            f"biartic server: error: cannot open the bus on {endpoints}: {error}", file=sys.stderr
+        )
+        return 1

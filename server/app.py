@@ -1,0 +1,443 @@
+"""The control server: the loop process, and its face on the bus.
+
+`ControlServer.run()` starts the loop process (server/loop_process.py), opens one Zenoh
+session with biartic's explicit configuration, and serves the bus contract of
+docs/bus.md under biartic/<rig>/: telemetry (every tick), status (twice a second),
+events, the params and command queryables, the liveliness token, and the consoles'
+heartbeats for the deadman. Everything here runs off the loop's critical path: the
+loop only writes shared memory and answers its inbox between ticks.
+SIGINT and SIGTERM stop the rig (zero current), close the session and return.
+Dataflow position: the server process around the loop.
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from types import FrameType
+
+import msgspec
+import zenoh
+
+from biartic.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
+from biartic.messages import Event, Reply, Status
+from drivers.sim.faults import InjectedFault
+from server.loop_process import run_loop_process
+from server.loop_stats import LoopStats
+from server.params import ParamUpdateError, apply_update, decode_update, describe
+from server.rig_loop import COMMANDS, RigSpec, prepare_change
+from server.telemetry_ring import (
+    COMPUTE_COLUMN,
+    DEADMAN_REQUESTS,
+    ESTOP_REQUESTS,
+    LATENESS_COLUMN,
+    SAMPLE_AGE_NS,
+    TelemetryRing,
+    samples_of_rows,
+)
+
+_REPLY_TIMEOUT_S = 2.0
+_STATUS_PERIOD_S = 0.5
+_CONSOLE_CURRENT_S = 2.0
+"""Without a deadman, a console counts as present for this long after its heartbeat."""
+
+
+@dataclass(frozen=True, slots=True)
+class ServerOptions:
+    spec: RigSpec = field(default_factory=RigSpec)
+    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    connect: tuple[str, ...] = ()
+    simulated: bool = True
+    """Accept `inject` commands (fault drills of the simulated rig)."""
+
+
+class LoopProcessError(RuntimeError):
+    """The loop process did not start or stopped answering."""
+
+
+class _Pending:
+    """Replies of the loop process, matched to their requests by id."""
+
+    def __init__(self) -> None:
+        self._ids = itertools.count(1)
+        self._lock = threading.Lock()
+        self._waiting: dict[int, tuple[threading.Event, list[tuple[object, ...]]]] = {}
+
+    def new(self) -> int:
+        request_id = next(self._ids)
+        with self._lock:
+            self._waiting[request_id] = (threading.Event(), [])
+        return request_id
+
+    def resolve(self, request_id: int, reply: tuple[object, ...]) -> None:
+        with self._lock:
+            entry = self._waiting.get(request_id)
+        if entry is not None:
+            entry[1].append(reply)
+            entry[0].set()
+
+    def wait(self, request_id: int) -> tuple[object, ...] | None:
+        with self._lock:
+            done, box = self._waiting[request_id]
+        done.wait(_REPLY_TIMEOUT_S)
+        with self._lock:
+            del self._waiting[request_id]
+        return box[0] if box else None
+
+
+class ControlServer:
+    def __init__(self, options: ServerOptions) -> None:
+        self.options = options
+        self.spec = options.spec
+        self.keys = RigKeys(self.spec.rig)
+        self.params = self.spec.params
+        self.state = "idle"
+        self.faults: list[str] = []
+        self.seq = 0
+        self.realtime: dict[str, str] = {}
+        self.consoles: dict[str, float] = {}
+        self._deadman_armed = False
+        self._stop = threading.Event()
+        self._pending = _Pending()
+        self._params_lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._started_s = time.monotonic()
+        self.stats = LoopStats(self.spec.period_s, self.spec.limits.overrun_threshold_s)
+        self._ring = TelemetryRing()
+        self._process: multiprocessing.process.BaseProcess | None = None
+        self._inbox: Connection | None = None
+        self._outbox: Connection | None = None
+        self._notify: Connection | None = None
+        self._session: zenoh.Session | None = None
+        self._threads: list[threading.Thread] = []
+        self._loop_died = False
+        self._consoles_lock = threading.Lock()
+
+    # lifecycle --------------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Serve until SIGINT/SIGTERM or `stop()`; returns the exit status."""
+        previous = {
+            sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)
+        }
+        try:
+            # the session first: a busy endpoint fails in a second, not after the loop is up
+            self._session = zenoh.open(
+                zenoh_config(list(self.options.listen), list(self.options.connect))
+            )
+            self._start_loop()
+            self._serve()
+        finally:
+            self._shutdown()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return 1 if self._loop_died else 0
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self._stop.set()
+
+    def _start_loop(self) -> None:
+        context = multiprocessing.get_context("spawn")
+        parent_in, child_out = context.Pipe(duplex=False)
+        child_in, parent_out = context.Pipe(duplex=False)
+        notify_in, notify_out = context.Pipe(duplex=False)
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        process = context.Process(
+            target=run_loop_process,
+            args=(self.spec, self._ring.name, child_in, child_out, notify_out),
+            name=f"biartic-loop-{self.spec.rig}",
+            daemon=True,
+        )
+        process.start()
+        child_in.close()
+        child_out.close()
+        notify_out.close()
+        self._process, self._inbox, self._outbox = process, parent_out, parent_in
+        self._notify = notify_in
+        while not parent_in.poll(0.1):
+            if not process.is_alive():
+                raise LoopProcessError(f"the loop process exited with {process.exitcode}")
+            if self._stop.is_set():
+                return
+        try:
+            message = parent_in.recv()
+        except EOFError:
+            raise LoopProcessError("the loop process ended while starting") from None
+        if not (isinstance(message, tuple) and message[0] == "ready"):
+            raise LoopProcessError(f"the loop process said {message!r} instead of ready")
+        self.realtime = dict(message[1])
+
+    def _serve(self) -> None:
+        session = self._session
+        if self._stop.is_set() or session is None:
+            return
+        keys = self.keys
+        telemetry = session.declare_publisher(
+            keys.telemetry, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        status = session.declare_publisher(keys.status)
+        events = session.declare_publisher(
+            keys.events, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        params = session.declare_queryable(keys.params, self._on_params_query)
+        command = session.declare_queryable(keys.command, self._on_command_query)
+        heartbeats = session.declare_subscriber(keys.heartbeats, self._on_heartbeat)
+        alive = session.liveliness().declare_token(keys.alive)
+        self._threads = [
+            threading.Thread(target=self._pump_telemetry, args=(telemetry,), daemon=True),
+            threading.Thread(target=self._pump_events, args=(events,), daemon=True),
+        ]
+        for thread in self._threads:
+            thread.start()
+        print(
+            f"biartic server: rig {keys.rig!r} on {', '.join(self.options.listen) or 'no listener'}"
+            f"; loop {self.realtime.get('scheduler', '?')}, cpu {self.realtime.get('cpu', '?')}",
+            file=sys.stderr,
+            flush=True,
+        )
+        next_status = time.monotonic()
+        while not self._stop.wait(0.05):
+            process = self._process
+            if process is not None and not process.is_alive():
+                print("biartic server: the loop process died; stopping", file=sys.stderr)
+                self._loop_died = True
+                break
+            self._check_deadman()
+            if time.monotonic() >= next_status:
+                status.put(msgspec.json.encode(self.status()))
+                next_status += _STATUS_PERIOD_S
+        alive.undeclare()  # type: ignore[no-untyped-call]
+        params.undeclare()  # type: ignore[no-untyped-call]
+        command.undeclare()  # type: ignore[no-untyped-call]
+        heartbeats.undeclare()  # type: ignore[no-untyped-call]
+
+    def _shutdown(self) -> None:
+        process = self._process
+        if process is not None:
+            try:
+                with self._send_lock:
+                    if self._inbox is not None:
+                        self._inbox.send(("exit",))
+            except (BrokenPipeError, OSError):
+                pass
+            process.join(0.8)
+            if process.is_alive():
+                process.terminate()
+                process.join(0.5)
+        self._stop.set()
+        for thread in self._threads:  # the telemetry pump ends when the loop's pipe closes
+            thread.join(0.5)
+        if self._session is not None:
+            self._session.close()  # type: ignore[no-untyped-call]
+        self._ring.close()
+
+    # status -----------------------------------------------------------------------------
+
+    def status(self) -> Status:
+        age_ms = self._ring.requests(SAMPLE_AGE_NS) * 1e-6
+        health = "ok" if not any("driver" in f or "stale" in f for f in self.faults) else "fault"
+        now = time.monotonic()
+        timeout = self.spec.limits.deadman_timeout_s
+        with self._consoles_lock:
+            seen_s = list(self.consoles.values())
+        live = sum(1 for seen in seen_s if now - seen < (timeout or _CONSOLE_CURRENT_S))
+        return Status(
+            rig=self.keys.rig,
+            server_version=SERVER_VERSION,
+            state=self.state,
+            faults=list(self.faults),
+            params=describe(self.params, self._ring.read_applied() or None),
+            seq=self.seq,
+            uptime_s=now - self._started_s,
+            loop_last_second=self.stats.last_second(),
+            loop_since_start=self.stats.since_start(),
+            realtime=self.realtime,
+            drivers={
+                "kind": "simulated" if self.options.simulated else "can",
+                "health": health,
+                "newest_sample_age_ms": f"{age_ms:.1f}",
+            },
+            telemetry_dropped=self._ring.dropped,
+            consoles=live,
+            deadman_timeout_s=timeout,
+        )
+
+    # the pumps --------------------------------------------------------------------------
+
+    def _pump_telemetry(self, publisher: zenoh.Publisher) -> None:
+        """Wakes on the loop's byte per tick (raw bytes on the pipe, no pickling)."""
+        ring = self._ring
+        assert self._notify is not None
+        fd = self._notify.fileno()
+        while True:
+            try:
+                if not os.read(fd, 4096):
+                    return  # the loop process closed its end: it has exited
+            except OSError:
+                return
+            rows = ring.read_new()
+            if not len(rows):
+                continue
+            self.stats.add(rows[:, LATENESS_COLUMN], rows[:, COMPUTE_COLUMN])
+            samples = samples_of_rows(rows)
+            self.seq = samples[-1].seq
+            try:
+                publisher.put(msgspec.json.encode(samples))
+            except zenoh.ZError:
+                return  # the session closed under us: shutting down
+
+    def _pump_events(self, publisher: zenoh.Publisher) -> None:
+        outbox = self._outbox
+        assert outbox is not None
+        while not self._stop.is_set():
+            try:
+                if not outbox.poll(0.1):
+                    continue
+                message = outbox.recv()
+            except (EOFError, OSError):
+                return
+            if not isinstance(message, tuple):
+                continue
+            if message[0] == "event":
+                event: Event = message[1]
+                self._track(event)
+                try:
+                    publisher.put(msgspec.json.encode(event))
+                except zenoh.ZError:
+                    return
+            elif message[0] == "reply":
+                self._pending.resolve(int(message[1]), message)
+
+    def _track(self, event: Event) -> None:
+        self.state = event.state or self.state
+        if event.kind == "fault" and event.detail not in self.faults:
+            self.faults.append(event.detail)
+        if event.kind == "state" and event.state == "idle":
+            self.faults = []
+
+    # queries ----------------------------------------------------------------------------
+
+    def _ask_loop(self, message: tuple[object, ...]) -> tuple[object, ...] | None:
+        request_id = self._pending.new()
+        with self._send_lock:
+            assert self._inbox is not None
+            self._inbox.send((message[0], request_id, *message[1:]))
+        return self._pending.wait(request_id)
+
+    def _on_command_query(self, query: zenoh.Query) -> None:
+        reply = self._command(_payload(query), _who(query), str(query.key_expr))
+        query.reply(self.keys.command, msgspec.json.encode(reply))
+
+    def _command(self, payload: bytes | None, who: str, key: str) -> Reply:
+        request = _command_request(payload)
+        if isinstance(request, str):
+            return Reply(ok=False, state=self.state, error=request)
+        name = str(request["command"])
+        refusal = self._refusal(name, key)
+        if refusal:
+            return Reply(ok=False, state=self.state, error=refusal)
+        if name == "estop":  # first through shared memory: the next tick sees it
+            self._ring.request(ESTOP_REQUESTS)
+        if name == "inject":
+            return self._inject(request, who)
+        text = request.get("text", "")
+        answer = self._ask_loop(("command", name, who, text if isinstance(text, str) else ""))
+        if answer is None:
+            return Reply(ok=False, state=self.state, error="the loop did not answer within 2 s")
+        _, _, ok, problem, state, seq = answer  # the state mirror follows the events only
+        return Reply(ok=bool(ok), state=str(state), error=str(problem), seq=int(str(seq)))
+
+    def _refusal(self, name: str, key: str) -> str:
+        """Why a command is refused before it reaches the loop; empty if it is not."""
+        known = (*COMMANDS, "inject") if self.options.simulated else COMMANDS
+        if name not in known:
+            return f"unknown command {name!r} ({', '.join(known)})"
+        if key != self.keys.command and name != "estop":
+            return f"{name} must name one rig ({self.keys.command}); only estop may address many"
+        return ""
+
+    def _inject(self, request: dict[str, object], who: str) -> Reply:
+        choices = ", ".join(f.value for f in InjectedFault)
+        fault = request.get("fault")
+        if not isinstance(fault, str) or fault not in {f.value for f in InjectedFault}:
+            return Reply(ok=False, state=self.state, error=f"fault must be one of {choices}")
+        answer = self._ask_loop(("inject", fault, who))
+        if answer is None:
+            return Reply(ok=False, state=self.state, error="the loop did not answer within 2 s")
+        return Reply(ok=True, state=str(answer[4]), seq=int(str(answer[5])))
+
+    def _on_params_query(self, query: zenoh.Query) -> None:
+        payload = _payload(query)
+        if payload and str(query.key_expr) != self.keys.params:
+            problem = f"a set must name one rig: {self.keys.params}, not {query.key_expr}"
+            query.reply_err(msgspec.json.encode({"error": problem, "fields": {}}))
+            return
+        with self._params_lock:
+            if payload:
+                try:
+                    new = apply_update(self.params, decode_update(payload))
+                except ParamUpdateError as error:
+                    query.reply_err(
+                        msgspec.json.encode({"error": str(error), "fields": error.problems})
+                    )
+                    return
+                change = prepare_change(self.params, new, _who(query))
+                if self._ask_loop(("params", change)) is None:
+                    body_err = {"error": "the loop did not answer within 2 s", "fields": {}}
+                    query.reply_err(msgspec.json.encode(body_err))
+                    return
+                self.params = new
+            body = describe(self.params, self._ring.read_applied() or None)
+        query.reply(self.keys.params, msgspec.json.encode(body))
+
+    # deadman ----------------------------------------------------------------------------
+
+    def _on_heartbeat(self, sample: zenoh.Sample) -> None:
+        console = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._consoles_lock:
+            self.consoles[console] = time.monotonic()
+        self._deadman_armed = True
+
+    def _check_deadman(self) -> None:
+        timeout = self.spec.limits.deadman_timeout_s
+        if timeout is None or not self._deadman_armed:
+            return
+        now = time.monotonic()
+        with self._consoles_lock:
+            seen_s = list(self.consoles.values())
+        if all(now - seen > timeout for seen in seen_s):
+            self._ring.request(DEADMAN_REQUESTS)
+            self._deadman_armed = False  # re-armed by the next heartbeat
+
+
+def _command_request(payload: bytes | None) -> dict[str, object] | str:
+    """The decoded command object, or why the payload is not one."""
+    try:
+        request = msgspec.json.decode(payload or b"")
+    except msgspec.DecodeError as error:
+        return f"payload is not valid JSON ({error})"
+    if not isinstance(request, dict) or not isinstance(request.get("command"), str):
+        return 'payload must be {"command": "<name>", ...}'
+    return {str(k): v for k, v in request.items()}
+
+
+def _payload(query: zenoh.Query) -> bytes | None:
+    payload = query.payload
+    return None if payload is None else payload.to_bytes()
+
+
+def _who(query: zenoh.Query) -> str:
+    attachment = query.attachment
+    if attachment is None:
+        return "unknown"
+    return attachment.to_bytes().decode("utf-8", "replace")[:64] or "unknown"

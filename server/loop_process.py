@@ -1,0 +1,109 @@
+"""The loop process: the rig, its controllers and safety at 1 kHz against the wall clock.
+
+Started by the control server (server/app.py) with the spawn method, so it shares no
+threads or sockets with the bus process, and it talks to nothing but its parent:
+- telemetry and the loop timing go out through shared memory (server/telemetry_ring.py),
+  one row per tick, and a byte on `notify_fd` wakes the publisher;
+- commands, parameter sets and injected faults come in on `inbox` and are handled
+  between ticks; their replies and every event go out on `outbox`;
+- E-STOP and the deadman are counters in the shared header, read at the top of every
+  tick, so no queue can delay them.
+Dataflow position: the real-time loop itself.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from multiprocessing.connection import Connection
+from types import FrameType
+
+from drivers.sim.faults import InjectedFault
+from server.clock import Tick
+from server.realtime import DeadlineClock, RealtimeSetup, configure_realtime
+from server.rig_loop import ParamChange, RigLoop, RigSpec
+from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
+
+
+def run_loop_process(
+    spec: RigSpec, ring_name: str, inbox: Connection, outbox: Connection, notify: Connection
+) -> None:
+    """Entry point of the loop process; returns when the parent says exit or goes away."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when the loop ends
+    # a SIGTERM to the whole group (a service manager) ends the loop through its `finally`
+    signal.signal(signal.SIGTERM, _raise_exit)
+    setup = (
+        configure_realtime()
+        if spec.realtime
+        else RealtimeSetup(warnings=["real-time set-up disabled"])
+    )
+    for warning in setup.warnings:
+        print(f"biartic server: warning: {warning}", file=sys.stderr, flush=True)
+    ring = TelemetryRing(name=ring_name)
+    notify_fd = notify.fileno()  # raw bytes on the pipe: a full pipe must never block a tick
+    os.set_blocking(notify_fd, False)
+    loop = RigLoop(spec, lambda event: outbox.send(("event", event)))
+    outbox.send(("ready", setup.as_dict()))
+    period = spec.period_s
+    clock = DeadlineClock(period)
+    estops = ring.requests(ESTOP_REQUESTS)
+    deadmen = ring.requests(DEADMAN_REQUESTS)
+    seq = 0
+    running = True
+    try:
+        while running:
+            lateness_ns = clock.wait()
+            woke_ns = time.monotonic_ns()
+            if ring.requests(ESTOP_REQUESTS) != estops:
+                estops = ring.requests(ESTOP_REQUESTS)
+                loop.command("estop", "requested on the bus")
+            if ring.requests(DEADMAN_REQUESTS) != deadmen:
+                deadmen = ring.requests(DEADMAN_REQUESTS)
+                loop.deadman()
+            while inbox.poll():
+                running = _handle(loop, inbox.recv(), outbox)
+            sample = loop.tick(Tick(seq, seq * period, woke_ns), lateness_ns * 1e-9)
+            ring.set_slot(SAMPLE_AGE_NS, int(loop.stack.devices.sample_age_s() * 1e9))
+            if loop.applied_changed:
+                ring.write_applied(loop.applied)
+                loop.applied_changed = False
+            ring.write(sample, lateness_ns, time.monotonic_ns() - woke_ns)
+            try:  # noqa: SIM105 (a bare try costs nothing per tick; suppress() is an object)
+                os.write(notify_fd, b"\x01")
+            except BlockingIOError:
+                pass  # the publisher is behind; it reads every new row when it wakes
+            loop.advance_world()
+            seq += 1
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # the parent is gone: stop safely
+    finally:
+        loop.close()
+        ring.close()
+
+
+def _raise_exit(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(0)
+
+
+def _handle(loop: RigLoop, message: object, outbox: Connection) -> bool:
+    """One message from the parent; False when it says exit."""
+    if not isinstance(message, tuple) or not message:
+        return True
+    kind = message[0]
+    if kind == "exit":
+        return False  # the loop's `finally` commands zero current
+    request_id = message[1]
+    if kind == "command":
+        _, _, name, who, text = message
+        result = loop.command(name, who, text)
+        outbox.send(("reply", request_id, result.ok, result.error, str(loop.state), loop.seq))
+    elif kind == "params":
+        change: ParamChange = message[2]
+        loop.change_params(change)
+        outbox.send(("reply", request_id, True, "", str(loop.state), loop.seq))
+    elif kind == "inject":
+        loop.inject(InjectedFault(message[2]), str(message[3]))
+        outbox.send(("reply", request_id, True, "", str(loop.state), loop.seq))
+    return True

@@ -1,0 +1,119 @@
+"""A rig's configuration file (RIG.toml): which drivers, which parameters, which limits.
+
+    [rig]
+    name = "lab-a"           # the <rig> of biartic/<rig>/...
+    drivers = "sim"          # "sim" today; "can" when the CAN drivers land
+    [params]                 # any of the operator parameters (server/params.py)
+    kappa = 0.3
+    [safety]                 # any field of server.safety.SafetyLimits
+    deadman_timeout_s = 2.0
+    [sim]
+    seed = 1
+    mismatch = 0.0
+
+Every error names the file and the field. Dataflow position: start-up of the server.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+from biartic.bus import check_rig_name
+from server.params import ParamUpdateError, apply_update
+from server.rig_loop import RigSpec
+from server.safety import SafetyLimits
+from server.stack import ControlParams
+
+_SECTIONS = {"rig", "params", "safety", "sim"}
+_DRIVERS = ("sim",)
+
+
+class RigConfigError(ValueError):
+    def __init__(self, path: Path, field: str, problem: str) -> None:
+        super().__init__(f"{path}: {field}: {problem}")
+        self.path = path
+        self.field = field
+
+
+def load_rig_config(path: Path) -> RigSpec:
+    """The RigSpec a config file describes; raises RigConfigError naming file and field."""
+    document = _read_document(path)
+    name = _rig_section(path, dict(document.get("rig", {})))
+    params = ControlParams()
+    if document.get("params"):
+        try:
+            params = apply_update(params, dict(document["params"]))
+        except ParamUpdateError as error:
+            field, problem = next(iter(error.problems.items()))
+            raise RigConfigError(path, f"params.{field}", problem) from None
+    limits = _dataclass_section(path, "safety", SafetyLimits, document.get("safety", {}))
+    seed, mismatch = _sim_section(path, dict(document.get("sim", {})))
+    return RigSpec(rig=name, params=params, limits=limits, seed=seed, mismatch=mismatch)
+
+
+def _read_document(path: Path) -> dict[str, dict[str, object]]:
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise RigConfigError(path, "file", error.strerror or str(error)) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise RigConfigError(path, "file", f"is not valid TOML ({error})") from None
+    for section, body in document.items():
+        if section not in _SECTIONS:
+            known = ", ".join(sorted(_SECTIONS))
+            raise RigConfigError(path, section, f"unknown section (known: {known})")
+        if not isinstance(body, dict):
+            raise RigConfigError(path, section, f"must be a table, e.g. [{section}]")
+    return document
+
+
+def _rig_section(path: Path, rig: dict[str, object]) -> str:
+    name = rig.pop("name", "demo")
+    if not isinstance(name, str):
+        raise RigConfigError(path, "rig.name", "must be a string")
+    try:
+        check_rig_name(name)
+    except ValueError as error:
+        raise RigConfigError(path, "rig.name", str(error)) from None
+    drivers = rig.pop("drivers", "sim")
+    if drivers not in _DRIVERS:
+        known = ", ".join(_DRIVERS)
+        raise RigConfigError(path, "rig.drivers", f"{drivers!r} is not one of {known}")
+    for extra in rig:
+        raise RigConfigError(path, f"rig.{extra}", "unknown field (known: name, drivers)")
+    return name
+
+
+def _sim_section(path: Path, sim: dict[str, object]) -> tuple[int, float]:
+    seed = sim.pop("seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise RigConfigError(path, "sim.seed", "must be a non-negative whole number")
+    mismatch = sim.pop("mismatch", 0.0)
+    if (
+        isinstance(mismatch, bool)
+        or not isinstance(mismatch, int | float)
+        or not 0.0 <= mismatch <= 0.5
+    ):
+        raise RigConfigError(path, "sim.mismatch", "must be a number in [0, 0.5]")
+    for extra in sim:
+        raise RigConfigError(path, f"sim.{extra}", "unknown field (known: seed, mismatch)")
+    return seed, float(mismatch)
+
+
+def _dataclass_section(
+    path: Path, section: str, cls: type[SafetyLimits], values: dict[str, object]
+) -> SafetyLimits:
+    known = {f.name for f in dataclasses.fields(cls)}
+    for name in values:
+        if name not in known:
+            raise RigConfigError(
+                path, f"{section}.{name}", f"unknown field (known: {', '.join(sorted(known))})"
+            )
+    try:
+        return cls(**values)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as error:
+        message = str(error)
+        field = next((name for name in values if message.startswith(name)), "")
+        raise RigConfigError(path, f"{section}.{field}" if field else section, message) from None

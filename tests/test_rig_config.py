@@ -1,0 +1,72 @@
+"""RIG.toml: a good file becomes a RigSpec; every bad one names the file and the field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from server.rig_config import RigConfigError, load_rig_config
+
+GOOD = """
+[rig]
+name = "lab-a"
+drivers = "sim"
+[params]
+kappa = 0.5
+user_mass_kg = 72
+[safety]
+deadman_timeout_s = 2.0
+bowden_force_limit_N = 1500
+[sim]
+seed = 7
+mismatch = 0.1
+"""
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "rig.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_a_good_file_sets_rig_params_limits_and_sim(tmp_path: Path) -> None:
+    spec = load_rig_config(_write(tmp_path, GOOD))
+    assert spec.rig == "lab-a"
+    assert spec.params.kappa == 0.5
+    assert spec.params.user_mass_kg == 72.0
+    assert spec.limits.deadman_timeout_s == 2.0
+    assert spec.limits.bowden_force_limit_N == 1500
+    assert (spec.seed, spec.mismatch) == (7, 0.1)
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[rig]\nname = 'has space'\n", "rig.name"),
+        ("[rig]\ndrivers = 'usb'\n", "rig.drivers"),
+        ("[rig]\ncolour = 'red'\n", "rig.colour"),
+        ("[params]\nkappa = 1.7\n", "params.kappa"),
+        ("[params]\nkappa = 'high'\n", "params.kappa"),
+        ("[params]\nthrust = 1\n", "params.thrust"),
+        ("[safety]\nbowden_force_limit_N = -5\n", "safety.bowden_force_limit_N"),
+        ("[safety]\nmax_consecutive_overruns = 0\n", "safety.max_consecutive_overruns"),
+        ("[safety]\nspeed_limit = 3\n", "safety.speed_limit"),
+        ("[sim]\nmismatch = 0.9\n", "sim.mismatch"),
+        ("[sim]\nseed = -1\n", "sim.seed"),
+        ("[motors]\nx = 1\n", "motors"),
+        ("params = 3\n", "params"),
+        ("[params\nkappa = 0.3\n", "file"),
+    ],
+)
+def test_each_bad_file_names_the_file_and_field(tmp_path: Path, text: str, field: str) -> None:
+    path = _write(tmp_path, text)
+    with pytest.raises(RigConfigError) as caught:
+        load_rig_config(path)
+    assert caught.value.field == field
+    assert str(path) in str(caught.value)
+
+
+def test_a_missing_file_is_named(tmp_path: Path) -> None:
+    with pytest.raises(RigConfigError, match=r"rig\.toml"):
+        load_rig_config(tmp_path / "rig.toml")
