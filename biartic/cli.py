@@ -1,4 +1,4 @@
-"""The `biartic` command line: `biartic design`, `simulate`, `server`, `up`.
+"""The `biartic` command line: `biartic design`, `simulate`, `server`, `console`, `up`.
 
 Dataflow position: the outermost entry point; each subcommand lives in
 `biartic.commands` and returns the process's exit status. Argument errors exit with
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from biartic.commands import design, server, simulate, up
+from biartic.commands import console, design, server, simulate, up
 from biartic.commands.arguments import OneLineErrorParser
 
 Command = Callable[[argparse.Namespace], int]
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     design.register(subparsers)
     simulate.register(subparsers)
     server.register(subparsers)
+    console.register(subparsers)
     up.register(subparsers)
     return parser
 

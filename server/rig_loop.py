@@ -1,7 +1,8 @@
 """One rig's loop body with its state machine: what the loop process does every tick.
 
-States: idle (currents zero, everything measured and published), running, stopping (the
-currents fade to zero over `stop_ramp_s`, then idle), estop and fault (zero current,
+States: idle (currents zero, everything measured and published), running (the currents
+fade in over `stop_ramp_s` after start), stopping (they fade to zero over `stop_ramp_s`,
+then idle), estop and fault (zero current,
 latched until `reset`). E-STOP is accepted in every state; `start` is refused from
 estop and fault. Every change is an event with its tick seq.
 
@@ -159,7 +160,7 @@ class RigLoop:
             why = ": reset first" if state in (RigState.ESTOP, RigState.FAULT) else ""
             return CommandResult(False, f"start refused in state {state}{why}")
         self.stack.start()
-        self.gate.output_scale = 1.0
+        self.gate.output_scale = 0.0  # fades in over stop_ramp_s: no torque step at start
         self.gate.enabled = True
         self._enter(RigState.RUNNING, f"start by {who}")
         return CommandResult(True)
@@ -245,6 +246,8 @@ class RigLoop:
             return self._zero_currents(self._fallback_sample(tick))
         if self.state is RigState.STOPPING:
             self._ramp_down()
+        elif self.state is RigState.RUNNING and self.gate.output_scale < 1.0:
+            self.gate.output_scale = min(self.gate.output_scale + self._stop_step, 1.0)
         # overruns matter while currents flow; idle, a late tick harms nothing
         moving = self.state is RigState.RUNNING or self.state is RigState.STOPPING
         code = self.gate.check(

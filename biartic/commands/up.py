@@ -29,6 +29,12 @@ def register(subparsers: Subparsers) -> None:
     )
     parser.add_argument("--headless", action="store_true", help="no browser console")
     parser.add_argument("--rig", default=DEFAULT_RIG, help=f"rig name (default {DEFAULT_RIG})")
+    parser.add_argument("--port", type=int, default=8080, help="console port (default 8080)")
+    parser.add_argument(
+        "--endpoint",
+        default=DEFAULT_ENDPOINT,
+        help=f"the bus endpoint (default {DEFAULT_ENDPOINT})",
+    )
     parser.set_defaults(run=run)
 
 
@@ -36,7 +42,14 @@ def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     """(name, argv) of each process `up` starts."""
     rig = check_rig_name(args.rig)
     python = sys.executable
-    return [("server", [python, "-m", "biartic", "server", "--sim", "--rig", rig])]
+    if not 1 <= args.port <= 65535:
+        raise ValueError(f"--port {args.port} is not a port number")
+    bus = args.endpoint
+    plan = [("server", [python, "-m", "biartic", "server", "--sim", "--rig", rig, "--listen", bus])]
+    if not args.headless:
+        console = [python, "-m", "biartic", "console", "--rig", rig, "--port", str(args.port)]
+        plan.append(("console", [*console, "--connect", bus]))
+    return plan
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,10 +70,10 @@ def run(args: argparse.Namespace) -> int:
             # own process group: a terminal's Ctrl-C reaches `up`, which stops each in order
             processes.append((name, subprocess.Popen(argv, start_new_session=True)))
         print(
-            f"biartic up: rig {args.rig!r} (simulated) on {DEFAULT_ENDPOINT}\n"
+            f"biartic up: rig {args.rig!r} (simulated) on {args.endpoint}\n"
             f"  telemetry  biartic/{args.rig}/telemetry   status  biartic/{args.rig}/status\n"
             f"  commands   biartic/{args.rig}/command     params  biartic/{args.rig}/params\n"
-            f"  console    {'off (--headless)' if args.headless else 'not built yet'}\n"
+            f"  console    {'off (--headless)' if args.headless else f'http://127.0.0.1:{args.port}'}\n"
             "  Ctrl-C stops everything.",
             file=sys.stderr,
             flush=True,

@@ -1,0 +1,85 @@
+"""`biartic console`: the operator console of one rig, in the browser (console/app.py).
+
+    biartic console [--rig NAME] [--connect ENDPOINT]... [--host 127.0.0.1] [--port 8080]
+                    [--operator-pin PIN] [--window SECONDS]
+
+Bound to 127.0.0.1 by default, where every browser is an operator. On another interface
+observers can watch and only a browser that entered the operator PIN can control.
+Dataflow position: entry point of the console process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from types import FrameType
+
+import zenoh
+
+from biartic.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+from biartic.commands.arguments import Subparsers, finite_float
+
+
+def register(subparsers: Subparsers) -> None:
+    parser = subparsers.add_parser("console", help="the operator console of a rig, in the browser")
+    parser.add_argument("--rig", default=DEFAULT_RIG, help=f"rig name (default {DEFAULT_RIG})")
+    parser.add_argument(
+        "--connect", action="append", metavar="ENDPOINT",
+        help=f"Zenoh endpoint of the server or a router (default {DEFAULT_ENDPOINT}); repeatable",
+    )  # fmt: skip
+    parser.add_argument("--host", default="127.0.0.1", help="interface to serve the page on")
+    parser.add_argument("--port", type=int, default=8080, help="port of the page (default 8080)")
+    parser.add_argument("--operator-pin", help="PIN that unlocks the controls off 127.0.0.1")
+    parser.add_argument(
+        "--window",
+        type=finite_float,
+        default=5.0,
+        metavar="SECONDS",
+        help="plot window (default 5 s)",
+    )
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from console.app import Console, ConsoleOptions  # noqa: PLC0415 (viser loads only here)
+
+    try:
+        check_rig_name(args.rig)
+        if not 1 <= args.port <= 65535:
+            raise ValueError(f"--port {args.port} is not a port number")
+        if not 1.0 <= args.window <= 60.0:
+            raise ValueError(f"--window {args.window:g} must be within [1, 60] s")
+        if args.operator_pin is not None and len(args.operator_pin) < 4:
+            raise ValueError("--operator-pin must have at least 4 characters")
+    except ValueError as error:
+        print(f"biartic console: error: {error}", file=sys.stderr)
+        return 2
+    options = ConsoleOptions(
+        rig=args.rig,
+        connect=tuple(args.connect or (DEFAULT_ENDPOINT,)),
+        host=args.host,
+        port=args.port,
+        operator_pin=args.operator_pin,
+        window_s=args.window,
+    )
+    try:
+        console = Console(options)
+    except (OSError, zenoh.ZError) as error:
+        print(f"biartic console: error: {error}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+        console.stop()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    print(f"biartic console: {console.url} (rig {args.rig!r})", file=sys.stderr, flush=True)
+    try:
+        console.run()
+    finally:
+        console.close()
+    return 0

@@ -1,0 +1,209 @@
+"""The operator console: a viser web app that is a Zenoh client of one rig's server.
+
+Everyone who opens the page sees the same leg, plots, status and events (the global
+GUI). Operators also get the controls, built per browser: every browser on the
+default 127.0.0.1 binding, and on any other interface only a browser that entered the
+operator PIN. A browser without controls has nothing to send, and every control
+callback checks its client anyway, so a hand-made websocket client gets nowhere.
+
+E-STOP never waits behind a slider: viser sends a panel's GUI input through one 50 ms
+throttle that keeps only the latest message, so the E-STOP button lives in a panel of
+its own (its own throttle), the command palette's hotkey (Escape) is sent unthrottled,
+and the console retries the server's estop until the server reports `estop`, showing
+"E-STOP requested" meanwhile.
+Dataflow position: the console process, between the bus and the browsers.
+"""
+
+from __future__ import annotations
+
+import hmac
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+
+import viser
+
+from biartic.bus import DEFAULT_ENDPOINT, DEFAULT_RIG
+from biartic.messages import Status
+from console.leg_scene import LegScene, side_view
+from console.operator_controls import OperatorControls
+from console.plots import Plots
+from console.rig_client import RigClient
+from console.status_view import details_markdown, events_markdown, status_html, status_view
+
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
+_SCENE_PERIOD_S = 1.0 / 25.0
+_STATUS_PERIOD_S = 0.2
+_ESTOP_RETRY_S = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class ConsoleOptions:
+    rig: str = DEFAULT_RIG
+    connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    host: str = "127.0.0.1"
+    port: int = 8080
+    operator_pin: str | None = None
+    window_s: float = 5.0
+    console_id: str = field(default_factory=lambda: f"console-{uuid.uuid4().hex[:8]}")
+
+    @property
+    def local_only(self) -> bool:
+        return self.host in LOOPBACK_HOSTS
+
+
+class Console:
+    def __init__(self, options: ConsoleOptions) -> None:
+        self.options = options
+        self.rig = RigClient(options.rig, options.connect, options.console_id)
+        self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False)
+        gui = self.server.gui
+        gui.configure_theme(show_share_button=False, control_width="large")
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(400)
+        first = status_html(status_view(None, False, float("inf"), False))
+        self.status_block = gui.add_html(first, order=0)
+        self.details = gui.add_markdown("waiting for the server…", order=1)
+        self.events = gui.add_markdown("*no events yet*", order=20)
+        self.plots_panel = gui.add_panel()
+        with self.plots_panel.add_tab("Live plots"):
+            self.plots = Plots(gui, self.rig.window, options.window_s)
+        self.plots_panel.dock_left()
+        self.plots_panel.set_width(560)
+        self.leg = LegScene(self.server.scene)
+        self.controls: dict[int, OperatorControls] = {}
+        self._lock = threading.Lock()
+        self.estop_requested = False
+        self._estop_wake = threading.Event()
+        self._stop = threading.Event()
+        self._last_html = ""
+        self._last_details = ""
+        self._last_events = ""
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.options.host}:{self.options.port}"
+
+    # browsers ---------------------------------------------------------------------------
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        side_view(client)
+        if self.options.local_only:
+            self._grant(client)
+        elif self.options.operator_pin is None:
+            client.gui.add_markdown(
+                "**Observer.** This console has no operator PIN, so control is only "
+                "possible from a browser on the console's own machine.",
+                order=-10,
+            )
+        else:
+            self._ask_pin(client)
+
+    def _ask_pin(self, client: viser.ClientHandle) -> None:
+        pin = client.gui.add_text("Operator PIN", "", order=-10)
+        unlock = client.gui.add_button("Unlock controls", order=-9)
+
+        @unlock.on_click
+        def _(event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+            expected = self.options.operator_pin or ""
+            if event.client_id != client.client_id:
+                return
+            if hmac.compare_digest(pin.value.encode(), expected.encode()):
+                pin.remove()
+                unlock.remove()
+                self._grant(client)
+            else:
+                client.add_notification("Wrong PIN", "The controls stay locked.", color="red")
+
+    def _grant(self, client: viser.ClientHandle) -> None:
+        controls = OperatorControls(client, self.rig, self._request_estop, self.is_operator)
+        with self._lock:
+            self.controls[client.client_id] = controls
+        status = self.rig.status
+        if status is not None:
+            controls.show_server_values(status)
+
+    def is_operator(self, client_id: int | None) -> bool:
+        with self._lock:
+            return client_id is not None and client_id in self.controls
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self.controls.pop(client.client_id, None)
+
+    # E-STOP -----------------------------------------------------------------------------
+
+    def _request_estop(self) -> None:
+        """From any operator's button or hotkey: latch the request, wake the sender."""
+        self.estop_requested = True
+        self._estop_wake.set()
+
+    def _estop_loop(self) -> None:
+        """Send estop until the server reports it; a lost reply or a restart just retries."""
+        while not self._stop.is_set():
+            self._estop_wake.wait(0.5)
+            if not self.estop_requested:
+                self._estop_wake.clear()
+                continue
+            reply = self.rig.command("estop")
+            status = self.rig.status
+            if (reply is not None and reply.state == "estop") or (
+                status is not None and status.state == "estop"
+            ):
+                self.estop_requested = False
+                self._estop_wake.clear()
+            else:
+                time.sleep(_ESTOP_RETRY_S)
+
+    # refresh ----------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Serve until `stop()`: the scene at 25 Hz, plots and status a few times a second."""
+        threading.Thread(target=self._estop_loop, daemon=True, name="estop").start()
+        next_status = 0.0
+        last = time.monotonic()
+        while not self._stop.wait(_SCENE_PERIOD_S):
+            now = time.monotonic()
+            latest = self.rig.latest
+            status = self.rig.status
+            if latest is not None:
+                speed = status.params["gait_speed_m_s"].value if status is not None else 1.0
+                self.leg.update(latest, speed, now - last)
+            last = now
+            self.plots.refresh(now)
+            if now >= next_status:
+                next_status = now + _STATUS_PERIOD_S
+                self._refresh_status(status)
+
+    def _refresh_status(self, status: Status | None) -> None:
+        view = status_view(
+            status, self.rig.server_alive, self.rig.telemetry_age_s(), self.estop_requested
+        )
+        block = status_html(view)
+        if block != self._last_html:
+            self.status_block.content = block
+            self._last_html = block
+        details = details_markdown(status, self.rig.latest)
+        if details != self._last_details:
+            self.details.content = details
+            self._last_details = details
+        events = events_markdown(list(self.rig.events))
+        if events != self._last_events:
+            self.events.content = events
+            self._last_events = events
+        if status is not None:
+            with self._lock:
+                controls = list(self.controls.values())
+            for control in controls:
+                control.show_server_values(status)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.server.stop()
+        self.rig.close()

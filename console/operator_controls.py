@@ -1,0 +1,139 @@
+"""One operator browser's controls: sliders, the mass, the buttons, and its E-STOP panel.
+
+Built per browser (client.gui), only for operators. A control's move becomes a params
+request; the control then shows what the server confirms, or snaps back to the server's
+value with the server's reason. Requests go through one worker per browser that sends
+the newest value of each parameter, so a dragged slider never queues up stale ones.
+Dataflow position: the console, between a browser and the rig client.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import viser
+
+from biartic.messages import Status
+from console.rig_client import RigClient
+
+SLIDERS: tuple[tuple[str, str, float, float, float], ...] = (
+    ("kappa", "Allocation κ", 0.0, 1.0, 0.01),
+    ("ankle_stiffness_Nm_per_rad_kg", "Ankle stiffness k_A [Nm/rad/kg]", 0.0, 10.0, 0.1),
+    ("gait_speed_m_s", "Gait speed [m/s]", 0.3, 2.0, 0.05),
+)
+"""(parameter, label, min, max, step). The ranges are the server's (docs/bus.md); the
+server, not the slider, enforces them."""
+MASS = ("user_mass_kg", "User mass [kg]")
+BUTTONS = ("Start", "Stop", "Reset", "Marker")
+
+
+class OperatorControls:
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        rig: RigClient,
+        request_estop: Callable[[], None],
+        is_operator: Callable[[int | None], bool],
+    ) -> None:
+        self.client = client
+        self.rig = rig
+        self._is_operator = is_operator
+        self._pending: dict[str, float] = {}
+        self._in_flight: set[str] = set()
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        gui = client.gui
+        self.inputs: dict[str, viser.GuiSliderHandle[float] | viser.GuiNumberHandle[float]] = {}
+        with gui.add_folder("Controls", order=10):
+            for name, label, low, high, step in SLIDERS:
+                slider = gui.add_slider(label, min=low, max=high, step=step, initial_value=low)
+                self._watch(name, slider)
+            # no min/max in the page: a typed value goes to the server, which decides
+            mass = gui.add_number(MASS[1], initial_value=85.0, step=0.5)
+            self._watch(MASS[0], mass)
+            self.error = gui.add_markdown("")
+            for label in BUTTONS:
+                button = gui.add_button(label)
+                button.on_click(self._on_button)
+        # E-STOP in a panel of its own: its clicks never share the sliders' throttle
+        self.estop_panel = gui.add_panel()
+        with self.estop_panel.add_tab("Emergency stop"):
+            estop = gui.add_button("E-STOP", color="red", hint="Esc also stops the rig")
+        # floating over the 3D view's top edge, clear of the docked columns
+        self.estop_panel.float(x=16, y=-16, width=320, height=120)
+
+        @estop.on_click
+        def _(event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+            if self._is_operator(event.client_id):
+                request_estop()
+
+        hotkey = gui.add_command("E-STOP", description="stop the rig now", hotkey="escape")
+
+        @hotkey.on_trigger
+        def _(event: viser.CommandEvent) -> None:
+            if self._is_operator(event.client_id):
+                request_estop()
+
+        self._worker = threading.Thread(target=self._send_loop, daemon=True)
+        self._worker.start()
+
+    def _watch(
+        self, name: str, handle: viser.GuiSliderHandle[float] | viser.GuiNumberHandle[float]
+    ) -> None:
+        self.inputs[name] = handle
+
+        def on_update(event: viser.GuiEvent[Any]) -> None:
+            if event.client is None or not self._is_operator(event.client_id):
+                return  # our own echo of the server's value, or not an operator
+            with self._lock:
+                self._pending[name] = float(handle.value)
+            self._wake.set()
+
+        handle.on_update(on_update)
+
+    def _on_button(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        if not self._is_operator(event.client_id):
+            return
+        name = event.target.label.lower()
+        extra = {"text": f"marker from {self.rig.console_id}"} if name == "marker" else {}
+        reply = self.rig.command(name, **extra)
+        if reply is None:
+            self._show_error("the server did not answer")
+        elif not reply.ok:
+            self._show_error(reply.error)
+        else:
+            self._show_error("")
+
+    def _send_loop(self) -> None:
+        while True:
+            self._wake.wait()
+            with self._lock:
+                update, self._pending = self._pending, {}
+                self._in_flight = set(update)
+                self._wake.clear()
+            if not update:
+                continue
+            answer = self.rig.params(update)
+            with self._lock:
+                self._in_flight = set()
+            if answer.values:
+                self._show_values(answer.values)
+            self._show_error("" if answer.ok else f"Rejected: {answer.error}")
+
+    def show_server_values(self, status: Status) -> None:
+        """Follow the server (changes from other consoles), except what is being sent."""
+        self._show_values({name: info.value for name, info in status.params.items()})
+
+    def _show_values(self, values: dict[str, float]) -> None:
+        with self._lock:
+            busy = set(self._pending) | self._in_flight
+        for name, handle in self.inputs.items():
+            if name in values and name not in busy and handle.value != values[name]:
+                handle.value = values[name]  # type: ignore[misc]  # (viser's setter)
+
+    def _show_error(self, text: str) -> None:
+        shown = f'<span style="color:#c62828">**{text}**</span>' if text else ""
+        if self.error.content != shown:
+            self.error.content = shown

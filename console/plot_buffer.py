@@ -1,0 +1,103 @@
+"""The console's rolling window of telemetry, and min/max decimation for the screen.
+
+Samples arrive at 1 kHz, in batches; the plots redraw a few times a second with a few
+hundred points per series. Decimation keeps each bucket's minimum and maximum (in time
+order), so a peak one tick wide still reaches the screen: never an alias, never a
+smoothed-away spike. Dataflow position: the console, between the bus and the plots.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+from numpy.typing import NDArray
+
+from biartic.messages import TelemetrySample
+
+PLOTTED_FIELDS: tuple[str, ...] = (
+    "t_s",
+    "ankle_torque_ref_Nm",
+    "ankle_torque_Nm",
+    "prosthesis_torque_Nm",
+    "bowden_force_N",
+    "bowden_force_des_N",
+    "ankle_angle_rad",
+    "ankle_angle_ref_rad",
+    "knee_torque_Nm",
+    "gait_phase",
+    "tick_monotonic_ns",
+)
+"""The columns the plots read; M_B = r_ankle F_B is derived from bowden_force_N."""
+
+
+class RollingColumns:
+    """The newest `capacity` samples of the plotted fields, thread-safe."""
+
+    def __init__(self, capacity: int = 10_000) -> None:
+        self._data = np.full((capacity, len(PLOTTED_FIELDS)), np.nan)
+        self._count = 0
+        self._lock = threading.Lock()
+        self.capacity = capacity
+        self.index = {name: i for i, name in enumerate(PLOTTED_FIELDS)}
+
+    def extend(self, samples: list[TelemetrySample]) -> None:
+        rows = np.array([[getattr(s, f) for f in PLOTTED_FIELDS] for s in samples], float)
+        with self._lock:
+            for row in rows[-self.capacity :]:
+                self._data[self._count % self.capacity] = row
+                self._count += 1
+
+    def clear(self) -> None:
+        with self._lock:
+            self._data[:] = np.nan
+            self._count = 0
+
+    def window(self, duration_s: float) -> NDArray[np.float64]:
+        """Rows of the last `duration_s` of tick time, oldest first (a copy)."""
+        with self._lock:
+            n = min(self._count, self.capacity)
+            if n == 0:
+                return self._data[:0].copy()
+            end = self._count % self.capacity
+            rows = (
+                np.concatenate((self._data[end:], self._data[:end]))
+                if n == self.capacity
+                else self._data[:n].copy()
+            )
+        t = rows[:, self.index["t_s"]]
+        selected: NDArray[np.float64] = rows[t >= t[-1] - duration_s]
+        return selected
+
+
+def minmax_decimate(
+    x: NDArray[np.float64], ys: NDArray[np.float64], buckets: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """x and every column of ys reduced to 2 points per bucket: each bucket's min and max.
+
+    ys has one column per series. Each bucket keeps, per series, its minimum and its
+    maximum in the order they occurred, at the x of the bucket's first and last sample,
+    so the line passes through every extreme. Fewer samples than 2 * buckets pass as
+    they are; otherwise the oldest n mod buckets samples are left out so every bucket
+    holds the same count. A NaN (a broken reading) is ignored unless a whole bucket is.
+    """
+    n = len(x)
+    if n <= 2 * buckets:
+        return x.copy(), ys.copy()
+    size = n // buckets
+    start = n - size * buckets
+    series = ys.shape[1]
+    chunks = ys[start:].reshape(buckets, size, series)
+    empty = np.all(np.isnan(chunks), axis=1)
+    i_min = np.argmin(np.where(np.isnan(chunks), np.inf, chunks), axis=1)
+    i_max = np.argmax(np.where(np.isnan(chunks), -np.inf, chunks), axis=1)
+    first = np.minimum(i_min, i_max)[:, None, :]
+    second = np.maximum(i_min, i_max)[:, None, :]
+    out_y = np.concatenate(
+        (np.take_along_axis(chunks, first, axis=1), np.take_along_axis(chunks, second, axis=1)),
+        axis=1,
+    )  # (buckets, 2, series)
+    out_y[np.repeat(empty[:, None, :], 2, axis=1)] = np.nan
+    xs = x[start:].reshape(buckets, size)
+    out_x = np.stack((xs[:, 0], xs[:, -1]), axis=1)
+    return out_x.reshape(-1), out_y.reshape(2 * buckets, series)

@@ -1,0 +1,278 @@
+"""The console in headless Chromium (Debian's `chromium`, driven by Playwright) against a
+real `biartic up`: it renders, its controls reach the server, rejections show, E-STOP is
+never lost in a burst of slider moves, observers cannot control, browsers stay in sync.
+Skips cleanly where no `chromium` is on PATH (`.ci/run` installs it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from biartic.bus import RigKeys, zenoh_config
+from tests.bus_helpers import Collector, free_port
+
+pytestmark = pytest.mark.slow
+
+CHROMIUM = shutil.which("chromium")
+if CHROMIUM is None:
+    pytest.skip("no chromium on PATH", allow_module_level=True)
+
+from playwright.sync_api import Browser, Locator, Page, sync_playwright  # noqa: E402
+
+START_TIMEOUT_S = 90.0
+
+
+@dataclass
+class Bench:
+    """`biartic up` with its console, and a plain Zenoh client of its server."""
+
+    process: subprocess.Popen[bytes]
+    session: zenoh.Session
+    keys: RigKeys
+    url: str
+    telemetry: Collector
+    status: Collector
+
+    def get(self, key: str, payload: object | None = None) -> tuple[bool, dict[str, object]]:
+        body = None if payload is None else json.dumps(payload).encode()
+        for reply in self.session.get(key, payload=body, attachment=b"test", timeout=10.0):
+            if reply.ok is not None:
+                return True, json.loads(reply.ok.payload.to_bytes())
+            assert reply.err is not None
+            return False, json.loads(reply.err.payload.to_bytes())
+        raise AssertionError(f"no reply from {key}")
+
+    def command(self, name: str) -> dict[str, object]:
+        ok, reply = self.get(self.keys.command, {"command": name})
+        assert ok
+        return reply
+
+    def state(self) -> str:
+        return str(self.command("marker")["state"])
+
+    def param(self, name: str) -> float:
+        _, params = self.get(self.keys.params)
+        value = params[name]
+        assert isinstance(value, dict)
+        return float(value["value"])
+
+    def latest_kappa(self) -> float:
+        samples = self.telemetry.snapshot()
+        return float(str(samples[-1]["kappa"])) if samples else -1.0
+
+
+def _wait(predicate: object, timeout_s: float = 20.0) -> None:
+    assert callable(predicate)
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not reached in time")
+        time.sleep(0.05)
+
+
+def _wait_http(url: str, process: subprocess.Popen[bytes]) -> None:
+    import urllib.request  # noqa: PLC0415
+
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=1.0):
+                return
+        except OSError:
+            if process.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"{url} did not come up") from None
+            time.sleep(0.3)
+
+
+@pytest.fixture(scope="module")
+def bench() -> Iterator[Bench]:
+    port, http_port = free_port(), free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    argv = [
+        sys.executable, "-m", "biartic", "up", "--rig", "browser", "--port", str(http_port),
+        "--endpoint", endpoint,
+    ]  # fmt: skip
+    process = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    keys = RigKeys("browser")
+    telemetry, status = Collector(), Collector()
+    subscribers = [
+        session.declare_subscriber(keys.telemetry, telemetry.add_json),
+        session.declare_subscriber(keys.status, status.add_json),
+    ]
+    try:
+        url = f"http://127.0.0.1:{http_port}"
+        _wait_http(url, process)
+        _wait(lambda: len(status.snapshot()) > 0, START_TIMEOUT_S)
+        yield Bench(process, session, keys, url, telemetry, status)
+    finally:
+        for subscriber in subscribers:
+            subscriber.undeclare()  # type: ignore[no-untyped-call]
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(15.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        session.close()  # type: ignore[no-untyped-call]
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    with sync_playwright() as playwright:
+        launched = playwright.chromium.launch(
+            executable_path=CHROMIUM, args=["--no-sandbox", "--use-gl=swiftshader"]
+        )
+        yield launched
+        launched.close()
+
+
+def _open(browser: Browser, url: str) -> Page:
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.goto(url)
+    page.get_by_text("Allocation κ").first.wait_for(timeout=60_000)
+    return page
+
+
+def _row(page: Page, label: str) -> Locator:
+    """The GUI row of a labelled control (viser: a label, then the input or slider)."""
+    return page.locator("label", has_text=label).first.locator("xpath=ancestor::div[2]")
+
+
+def _input(page: Page, label: str) -> Locator:
+    return _row(page, label).locator("input:not([type=hidden])").first
+
+
+def _type_into(page: Page, label: str, value: str) -> None:
+    box = _input(page, label)
+    box.fill(value)
+    box.press("Enter")
+
+
+def test_page_renders_the_leg_and_the_plots(bench: Bench, browser: Browser, tmp_path: Path) -> None:
+    page = _open(browser, bench.url)
+    try:
+        page.locator("canvas").first.wait_for(timeout=30_000)
+        page.locator(".uplot").nth(4).wait_for(timeout=30_000)
+        for title in ("Ankle torque [Nm]", "Ankle angle [deg]", "Bowden force [N]",
+                      "Knee torque [Nm]", "Gait phase [-]"):  # fmt: skip
+            assert page.get_by_text(title).count() >= 1
+        for label in ("Start", "Stop", "E-STOP", "Reset", "Marker"):
+            assert page.get_by_role("button", name=label, exact=True).count() >= 1
+        page.wait_for_timeout(2000)
+        shot = tmp_path / "console.png"
+        page.screenshot(path=str(shot))
+        assert shot.stat().st_size > 30_000  # a real picture, not a blank page
+    finally:
+        page.close()
+
+
+def test_moving_kappa_changes_kappa_in_telemetry(bench: Bench, browser: Browser) -> None:
+    page = _open(browser, bench.url)
+    try:
+        _type_into(page, "Allocation κ", "0.55")
+        _wait(lambda: abs(bench.latest_kappa() - 0.55) < 1e-9)
+        assert bench.param("kappa") == 0.55
+    finally:
+        page.close()
+
+
+def test_an_out_of_range_value_is_rejected_and_shown(bench: Bench, browser: Browser) -> None:
+    page = _open(browser, bench.url)
+    try:
+        before = bench.param("user_mass_kg")
+        _type_into(page, "User mass [kg]", "500")
+        page.get_by_text("Rejected").first.wait_for(timeout=10_000)
+        assert "user_mass_kg" in page.get_by_text("Rejected").first.inner_text()
+        assert bench.param("user_mass_kg") == before
+    finally:
+        page.close()
+
+
+def test_estop_between_slider_moves_is_never_lost(bench: Bench, browser: Browser) -> None:
+    page = _open(browser, bench.url)
+    slider = _row(page, "Allocation κ").get_by_role("slider")
+    estop = page.get_by_role("button", name="E-STOP", exact=True)
+    stopped = 0
+    try:
+        for attempt in range(20):
+            bench.command("reset")
+            assert bench.command("start")["state"] == "running", attempt
+            slider.focus()
+            slider.press("ArrowRight")
+            page.wait_for_timeout(10)
+            estop.click()
+            page.wait_for_timeout(10)
+            slider.press("ArrowLeft")
+            try:
+                _wait(lambda: bench.state() == "estop", timeout_s=5.0)
+                stopped += 1
+            except AssertionError:
+                pass
+        assert stopped == 20
+    finally:
+        bench.command("reset")
+        page.close()
+
+
+def test_two_browsers_stay_in_sync(bench: Bench, browser: Browser) -> None:
+    first, second = _open(browser, bench.url), _open(browser, bench.url)
+    try:
+        _type_into(first, "Ankle stiffness k_A [Nm/rad/kg]", "5.5")
+        _wait(lambda: bench.param("ankle_stiffness_Nm_per_rad_kg") == 5.5)
+        box = _input(second, "Ankle stiffness k_A [Nm/rad/kg]")
+        _wait(lambda: box.input_value() in {"5.5", "5.50"}, timeout_s=10.0)
+    finally:
+        first.close()
+        second.close()
+
+
+def test_an_observer_without_the_pin_cannot_control(bench: Bench, browser: Browser) -> None:
+    http_port = free_port()
+    argv = [
+        sys.executable, "-m", "biartic", "console", "--rig", "browser",
+        "--connect", _endpoint_of(bench), "--host", "127.0.0.2", "--port", str(http_port),
+        "--operator-pin", "4321",
+    ]  # fmt: skip
+    process = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    try:
+        url = f"http://127.0.0.2:{http_port}"
+        _wait_http(url, process)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(url)
+        page.get_by_text("Operator PIN").first.wait_for(timeout=60_000)
+        assert page.get_by_text("Allocation κ").count() == 0
+        assert page.get_by_role("button", name="E-STOP", exact=True).count() == 0
+        _type_into(page, "Operator PIN", "0000")
+        page.get_by_role("button", name="Unlock controls").click()
+        page.get_by_text("Wrong PIN").first.wait_for(timeout=10_000)
+        assert page.get_by_text("Allocation κ").count() == 0
+        _type_into(page, "Operator PIN", "4321")
+        page.get_by_role("button", name="Unlock controls").click()
+        page.get_by_text("Allocation κ").first.wait_for(timeout=10_000)
+        page.close()
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(15.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def _endpoint_of(bench: Bench) -> str:
+    argv = bench.process.args
+    assert isinstance(argv, list)
+    return str(argv[argv.index("--endpoint") + 1])
