@@ -18,7 +18,7 @@ import viser
 import viser.transforms as tf
 
 from biartic.messages import TelemetrySample
-from console.leg_scene import (
+from console.leg_geometry import (
     ANKLE_HEIGHT_M,
     BELT_LENGTH_M,
     CABLE_PIECE_LENGTH_M,
@@ -31,11 +31,13 @@ from console.leg_scene import (
     SIDE_VIEW_FOV_RAD,
     SIDE_VIEW_LOOK_AT_M,
     THIGH_LENGTH_M,
-    LegScene,
     cable_color,
     leg_points,
     side_view_position,
     torque_arc,
+)
+from console.leg_scene import (
+    LegScene,
 )
 
 NAN = float("nan")
