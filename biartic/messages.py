@@ -138,6 +138,10 @@ def decode_telemetry(payload: bytes) -> list[TelemetrySample]:
     as null, and comes back here as NaN. Raises msgspec.ValidationError or DecodeError
     for anything that is not telemetry.
     """
+    try:  # the common case, at C speed; a null (NaN) sends it the slow way
+        return msgspec.json.decode(payload, type=list[TelemetrySample])
+    except msgspec.ValidationError:
+        pass
     rows = msgspec.json.decode(payload)
     if not isinstance(rows, list):
         raise msgspec.ValidationError("telemetry must be a JSON array of samples")

@@ -169,11 +169,14 @@ class Console:
             now = time.monotonic()
             latest = self.rig.latest
             status = self.rig.status
-            if latest is not None:
-                speed = status.params["gait_speed_m_s"].value if status is not None else 1.0
-                self.leg.update(latest, speed, now - last)
+            # one group of messages per frame: the browsers apply it at once, and viser's
+            # event loop wakes once instead of for each of the leg's twenty updates
+            with self.server.atomic():
+                if latest is not None:
+                    speed = status.params["gait_speed_m_s"].value if status is not None else 1.0
+                    self.leg.update(latest, speed, now - last)
+                self.plots.refresh(now)
             last = now
-            self.plots.refresh(now)
             if now >= next_status:
                 next_status = now + _STATUS_PERIOD_S
                 self._refresh_status(status)

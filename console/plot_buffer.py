@@ -43,10 +43,13 @@ class RollingColumns:
 
     def extend(self, samples: list[TelemetrySample]) -> None:
         rows = np.array([[getattr(s, f) for f in PLOTTED_FIELDS] for s in samples], float)
+        rows = rows[-self.capacity :]
         with self._lock:
-            for row in rows[-self.capacity :]:
-                self._data[self._count % self.capacity] = row
-                self._count += 1
+            start = self._count % self.capacity
+            first = min(len(rows), self.capacity - start)
+            self._data[start : start + first] = rows[:first]
+            self._data[: len(rows) - first] = rows[first:]
+            self._count += len(rows)
 
     def clear(self) -> None:
         with self._lock:

@@ -2,8 +2,8 @@
 
 "Ankle torque [Nm]" (M_ref, M_ankle, M_P, M_B = r_ankle F_B), "Ankle angle [deg]" (alpha,
 alpha_H), "Bowden force [N]" (desired, measured), "Knee torque [Nm]", "Gait phase [-]".
-Redrawn 8 times a second with 150 min/max buckets per series (300 points): the tick
-time t_s as float64, the values as float32, about 1.2 kB per series and redraw.
+Redrawn 8 times a second with 120 min/max buckets per series (240 points, float64 as
+viser sends them): about 1.9 kB per series and redraw, 11 series, about 250 kB/s.
 "Freeze plots" holds the picture.
 Dataflow position: the console, between the rolling window and the page.
 """
@@ -20,7 +20,7 @@ from console.plot_buffer import RollingColumns, minmax_decimate
 
 R_ANKLE_M = 0.15
 """The cable's ankle lever arm (drivers/params/bowden_actuator.py), for M_B = r F_B."""
-BUCKETS = 150
+BUCKETS = 120
 REDRAW_PERIOD_S = 0.125
 
 _PLOTS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
@@ -65,7 +65,7 @@ class Plots:
     def refresh(self, now_s: float) -> None:
         if now_s < self._next_s or self.frozen.value:
             return
-        self._next_s = now_s + REDRAW_PERIOD_S
+        self._next_s = max(self._next_s + REDRAW_PERIOD_S, now_s)  # 8 per second, no drift
         rows = self._window.window(self._window_s)
         if len(rows) < 2:
             return
@@ -82,9 +82,6 @@ class Plots:
         )  # fmt: skip
         for handle, ys in zip(self.handles, columns, strict=True):
             x, y = minmax_decimate(t, np.column_stack(ys), BUCKETS)
-            series = [y[:, k].astype(np.float32) for k in range(y.shape[1])]
-            # tick time stays float64 (exact over a long session); the values go as
-            # float32, which halves their bytes to the browser (viser's hint says float64)
-            handle.data = (x, *series)  # type: ignore[arg-type]
+            handle.data = (x, *(y[:, k] for k in range(y.shape[1])))
         newest = rows[-1, i["tick_monotonic_ns"]]
         self.newest_tick_ns = int(newest) if math.isfinite(newest) else 0

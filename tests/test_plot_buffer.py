@@ -48,3 +48,24 @@ def test_decimation_keeps_the_extremes(values: list[float], buckets: int) -> Non
     kept = y[len(values) - (len(values) // buckets) * buckets :] if len(values) > 2 * buckets else y
     assert dy.max() == kept.max()
     assert dy.min() == kept.min()
+
+
+def test_rolling_columns_keep_the_newest_samples_in_order_across_the_wrap() -> None:
+    import msgspec  # noqa: PLC0415
+
+    from biartic.messages import TelemetrySample  # noqa: PLC0415
+    from console.plot_buffer import RollingColumns  # noqa: PLC0415
+
+    base = dict.fromkeys(TelemetrySample.__struct_fields__, 0.0) | {"touchdown": False}
+    template = msgspec.convert(base | {"seq": 0, "tick_monotonic_ns": 0}, TelemetrySample)
+    columns = RollingColumns(capacity=100)
+    for start in range(0, 250, 30):  # batches that straddle the ring's end
+        batch = [
+            msgspec.structs.replace(template, seq=k, t_s=k * 0.001, gait_phase=k)
+            for k in range(start, min(start + 30, 250))
+        ]
+        columns.extend(batch)
+    rows = columns.window(1.0)
+    phases = rows[:, columns.index["gait_phase"]]
+    assert list(phases) == list(range(150, 250))
+    assert len(columns.window(0.0105)) == 11  # the last 10.5 ms: 11 ticks
