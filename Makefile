@@ -16,7 +16,7 @@ $(STAMP): requirements.lock pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 $(BIN)/biartic simulate --speed 1.0 --kappa 0.3 --stiffness 4 --mass 85 --duration 60
+	OPENBLAS_NUM_THREADS=1 $(BIN)/biartic up
 
 test: $(STAMP)
 	$(BIN)/ruff check .
@@ -33,7 +33,19 @@ typecheck: $(STAMP)
 unit: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -m "not slow"
 
-bench: $(STAMP)
+# The opensourceleg SDK, for the side-by-side loop of bench/osl_loop.py, in a venv of its
+# own: opensourceleg 3.5.0 pins numpy<2, the project needs numpy 2. Order-only on $(STAMP)
+# (for uv), so rebuilding the main venv does not rebuild this one.
+OSL_VENV := .venv-osl
+OSL_VERSION := 3.5.0
+OSL_STAMP := $(OSL_VENV)/.installed-$(OSL_VERSION)
+
+$(OSL_STAMP): | $(STAMP)
+	$(PYTHON) -m venv $(OSL_VENV)
+	$(BIN)/uv pip install --quiet --python $(OSL_VENV)/bin/python opensourceleg==$(OSL_VERSION)
+	touch $(OSL_STAMP)
+
+bench: $(STAMP) $(OSL_STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m bench
 
 clean:

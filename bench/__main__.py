@@ -1,14 +1,25 @@
-"""`make bench`: run every measurement in turn and overwrite BENCHMARKS.md at the repo root."""
+"""`make bench`: run every measurement in turn and overwrite BENCHMARKS.md at the repo root.
+
+    python -m bench [--quick] [--loop-duration SECONDS]
+
+The real-time runs (bench/realtime_loops.py) take 5 minutes each, three of them, then the
+operator console's cost (bench/console_cost.py), about two minutes; `--quick` or
+BENCH_QUICK=1 shortens each real-time run to 20 s and the console's window to 10 s for a
+developer trying the bench.
+"""
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
 import time
 from datetime import datetime
 from pathlib import Path
 
-from bench import allocation, control_tick, design, simulation
+from bench import allocation, console_cost, control_tick, design, realtime_loops, simulation
 from bench.report import Results, machine, markdown
+from bench.report_console import console_lines
 from server.stack import ControllerKind
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,7 +31,34 @@ def _say(message: str) -> None:
     print(f"bench: {message}", file=sys.stderr, flush=True)
 
 
-def main() -> int:
+def _arguments(argv: list[str] | None) -> tuple[float, bool]:
+    """(length of each real-time run, whether quick)."""
+    parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"real-time runs of {realtime_loops.QUICK_DURATION_S:g} s, a console window of "
+        f"{console_cost.QUICK_DURATION_S:g} s (also BENCH_QUICK=1)",
+    )
+    parser.add_argument(
+        "--loop-duration",
+        type=float,
+        metavar="SECONDS",
+        help=f"length of each real-time run (default {realtime_loops.DURATION_S:g})",
+    )
+    args = parser.parse_args(argv)
+    quick = args.quick or os.environ.get("BENCH_QUICK", "") not in ("", "0")
+    if args.loop_duration is not None:
+        if not args.loop_duration > 0.0:
+            parser.error("--loop-duration must be positive")
+        return float(args.loop_duration), quick
+    if quick:
+        return realtime_loops.QUICK_DURATION_S, quick
+    return realtime_loops.DURATION_S, quick
+
+
+def main(argv: list[str] | None = None) -> int:
+    loop_duration_s, quick = _arguments(argv)
     started = datetime.now().astimezone()
     start_s = time.perf_counter()
     host = machine(ROOT)
@@ -42,6 +80,8 @@ def main() -> int:
     for kind in KINDS:
         _say(f"real-time factor, {kind.value}")
         simulations.append(simulation.measure(kind))
+    loops = realtime_loops.measure(loop_duration_s, say=_say)
+    console = console_cost.measure(quick, say=_say)
     results = Results(
         started=started,
         elapsed_s=time.perf_counter() - start_s,
@@ -52,8 +92,11 @@ def main() -> int:
         allocations=allocations,
         design=design_times,
         simulations=simulations,
+        realtime_loops=loops,
     )
-    OUTPUT.write_text(markdown(results), encoding="utf-8")
+    # section 4 follows report.markdown's sections, rendered apart (bench/report_console.py)
+    text = markdown(results) + "\n" + "\n".join(console_lines(console)) + "\n"
+    OUTPUT.write_text(text, encoding="utf-8")
     _say(f"wrote {OUTPUT.relative_to(ROOT)} in {results.elapsed_s:.0f} s")
     return 0
 

@@ -15,6 +15,8 @@ from bench import allocation, control_tick
 from bench.allocation import AllocationResult, TracedCalls
 from bench.control_tick import CallTimes, TickCosts
 from bench.design import DesignTimes
+from bench.realtime_loops import RealtimeLoops
+from bench.report_realtime import realtime_lines
 from bench.simulation import RealtimeFactor
 from bench.stats import Percentiles, Spread
 
@@ -126,6 +128,7 @@ class Results:
     allocations: list[AllocationResult]
     design: DesignTimes
     simulations: list[RealtimeFactor]
+    realtime_loops: RealtimeLoops
 
 
 def _us(value: float) -> str:
@@ -311,7 +314,8 @@ def markdown(r: Results) -> str:
         "",
         "Written by `make bench` (`bench/`); rerun it rather than editing this file. The "
         "numbers measure this machine under whatever else was running at the time "
-        f"(load average {m.load_average[0]:.2f} at the start), in one process with "
+        f"(load average {m.load_average[0]:.2f} at the start), in one process (the "
+        "real-time runs of section 3 start their own) with "
         f"OPENBLAS_NUM_THREADS={m.openblas_num_threads}, so that numpy's BLAS runs on one "
         "thread. Compare runs on the same machine, not across machines.",
         "",
@@ -322,5 +326,7 @@ def markdown(r: Results) -> str:
         *_allocation_lines(r),
         "",
         *_simulation_lines(r),
+        "",
+        *realtime_lines(r.realtime_loops),
     ]
     return "\n".join(lines) + "\n"
