@@ -8,6 +8,7 @@ side, after the telemetry ring.
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 
 import numpy as np
@@ -27,10 +28,14 @@ class LoopStats:
         self._compute_histogram = np.zeros(_BINS + 1, np.int64)
         self._max_lateness_us = 0.0
         self._overruns = 0
+        self._lock = threading.Lock()
+        """The telemetry pump adds while the status loop reads."""
 
     def add(self, lateness_ns: NDArray[np.float64], compute_ns: NDArray[np.float64]) -> None:
-        lateness_us = lateness_ns * 1e-3
-        compute_us = compute_ns * 1e-3
+        with self._lock:
+            self._add(lateness_ns * 1e-3, compute_ns * 1e-3)
+
+    def _add(self, lateness_us: NDArray[np.float64], compute_us: NDArray[np.float64]) -> None:
         self._window.append((lateness_us, compute_us))
         while sum(len(a) for a, _ in self._window) - len(self._window[0][0]) >= self._window_ticks:
             self._window.popleft()
@@ -41,10 +46,11 @@ class LoopStats:
         self._overruns += int(np.count_nonzero(lateness_us > self._overrun_us))
 
     def last_second(self) -> LoopTiming:
-        if not self._window:
-            return _empty()
-        lateness = np.concatenate([a for a, _ in self._window])[-self._window_ticks :]
-        compute = np.concatenate([c for _, c in self._window])[-self._window_ticks :]
+        with self._lock:
+            if not self._window:
+                return _empty()
+            lateness = np.concatenate([a for a, _ in self._window])[-self._window_ticks :]
+            compute = np.concatenate([c for _, c in self._window])[-self._window_ticks :]
         return LoopTiming(
             ticks=int(lateness.size),
             lateness_p50_us=float(np.percentile(lateness, 50)),
@@ -55,6 +61,10 @@ class LoopStats:
         )
 
     def since_start(self) -> LoopTiming:
+        with self._lock:
+            return self._since_start()
+
+    def _since_start(self) -> LoopTiming:
         ticks = int(self._lateness_histogram.sum())
         if not ticks:
             return _empty()
