@@ -52,7 +52,9 @@ def main() -> int:
             page = browser.new_page(viewport={"width": 1600, "height": 900})
             page.goto(url)
             page.get_by_text("Allocation κ").first.wait_for(timeout=90_000)
+            page.get_by_text("STOPPED").first.wait_for(timeout=90_000)  # the server is up
             page.get_by_role("button", name="Start", exact=True).click()
+            page.get_by_text("RUNNING").first.wait_for(timeout=10_000)
             page.wait_for_timeout(7000)
             for close in page.locator(".mantine-Notification-closeButton").all():
                 close.click()
