@@ -86,8 +86,9 @@ class ServerClient:
 
 
 def server_argv(rig: str, port: int, *extra: str) -> list[str]:
+    source = [] if "--config" in extra else ["--sim"]
     return [
-        sys.executable, "-m", "biartic", "server", "--sim", "--rig", rig,
+        sys.executable, "-m", "biartic", "server", *source, "--rig", rig,
         "--listen", f"tcp/127.0.0.1:{port}", *extra,
     ]  # fmt: skip
 

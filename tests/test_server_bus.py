@@ -11,6 +11,7 @@ from __future__ import annotations
 import signal
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -283,9 +284,13 @@ def test_wildcard_changes_are_refused_but_estop_reaches_every_rig(server: Server
     assert server.command("reset")["state"] == "idle"
 
 
-def test_deadman_faults_the_rig_when_every_console_is_gone() -> None:
-    # a second loop on the same machine: at normal priority, not to fight the first one
-    with running_server("deadman", "--deadman", "0.5", "--no-realtime") as server:
+def test_deadman_faults_the_rig_when_every_console_is_gone(tmp_path: Path) -> None:
+    # a second loop on the same machine runs at normal priority, not to fight the first;
+    # a loaded machine makes it overrun, so only the deadman may fault it here
+    config = tmp_path / "rig.toml"
+    config.write_text("[safety]\noverrun_threshold_s = 1.0\n", encoding="utf-8")
+    extra = ("--config", str(config), "--deadman", "0.5", "--no-realtime")
+    with running_server("deadman", *extra) as server:
         statuses = Collector()
         subscriber = server.session.declare_subscriber(server.keys.status, statuses.add_json)
         heartbeat = server.session.declare_publisher(server.keys.heartbeat("console-1"))
@@ -331,7 +336,6 @@ def test_sigterm_stops_safely_and_the_token_goes_away() -> None:
 def test_bad_config_file_names_the_file_and_the_field(tmp_path: object) -> None:
     import subprocess  # noqa: PLC0415
     import sys  # noqa: PLC0415
-    from pathlib import Path  # noqa: PLC0415
 
     assert isinstance(tmp_path, Path)
     config = tmp_path / "rig.toml"
