@@ -9,8 +9,9 @@ from __future__ import annotations
 import os
 
 from bench import console_cost
-from bench.console_cost import CPU_GROUPS, PLOT_KIND, ConsoleCost, CpuWindow, PageTraffic
+from bench.console_cost import CPU_GROUPS, ConsoleCost, CpuWindow, PageTraffic
 from bench.stats import Percentiles
+from bench.viser_frames import PLOT_KIND
 from console.plots import REDRAW_PERIOD_S
 
 TARGET_CPU_PERCENT = 15.0

@@ -23,21 +23,18 @@ from websockets.sync.client import ClientConnection, connect
 from websockets.sync.connection import Connection
 
 from bench.console_cost import (
-    PLOT_KIND,
     ConsoleCost,
     CpuWindow,
-    FrameContents,
-    FrameReader,
     PageTraffic,
     child_running,
     cpu_s,
-    decode_frame,
     plot_delays_ns,
     thread_cpu_s,
     tick_key,
 )
 from bench.report_console import target_lines
 from bench.stats import Percentiles
+from bench.viser_frames import PLOT_KIND, FrameContents, FrameReader, decode_frame
 from tests.bus_helpers import free_port
 
 
