@@ -1,4 +1,5 @@
-"""The real-time runs, one after another: the biartic server, then the SDK's loop twice.
+"""The real-time runs, one after another: the biartic server, the SDK's loop twice, then
+the machine's own floor twice (bench/machine_floor.py: the same clock with no work).
 
 Never two at once: the machine has two CPUs and each loop wants one of them to itself.
 What else the machine did meanwhile is read around each run (bench/background.py).
@@ -7,12 +8,13 @@ What else the machine did meanwhile is read around each run (bench/background.py
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from typing import TypeVar
 
-from bench import server_loop, soft_realtime_loop
+from bench import machine_floor, server_loop, soft_realtime_loop
 from bench.background import Background, BackgroundWatch
+from bench.machine_floor import FloorResult
 from bench.server_loop import ServerLoopResult
 from bench.soft_realtime_loop import SoftRealtimeLoopResult
 
@@ -30,6 +32,8 @@ class RealtimeLoops:
     server: ServerLoopResult
     server_background: Background
     soft_realtime_loops: list[tuple[SoftRealtimeLoopResult, Background]]
+    machine_floors: list[tuple[FloorResult, Background]] = field(default_factory=list)
+    """The bare clock, idle CPUs polling and then halting."""
 
 
 def _watched(run: Callable[[], _T]) -> tuple[_T, Background]:
@@ -46,9 +50,14 @@ def measure(duration_s: float = DURATION_S, say: Callable[[str], None] = print) 
     for fifo in (False, True):
         say(f"opensourceleg SoftRealtimeLoop, {'SCHED_FIFO' if fifo else 'as shipped'}")
         runs.append(_watched(partial(soft_realtime_loop.measure, duration_s, fifo=fifo)))
+    floors = []
+    for idle_poll in (True, False):
+        say(f"the machine's floor, idle CPUs {'polling' if idle_poll else 'halting'}")
+        floors.append(_watched(partial(machine_floor.measure, duration_s, idle_poll)))
     return RealtimeLoops(
         duration_s=duration_s,
         server=server,
         server_background=server_background,
         soft_realtime_loops=runs,
+        machine_floors=floors,
     )

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from bench import server_loop, soft_realtime_loop
 from bench.background import Background
+from bench.machine_floor import FloorResult
 from bench.realtime_loops import RealtimeLoops
 from bench.server_loop import ServerLoopResult
 from bench.soft_realtime_loop import SoftRealtimeLoopResult
@@ -39,13 +40,50 @@ def _background_cells(b: Background) -> str:
 def _server_row(s: ServerLoopResult, background: Background) -> str:
     rt = s.realtime
     setup = f"{rt.get('scheduler', '?')}, CPU {rt.get('cpu', '?')}, memory locked: "
-    setup += rt.get("memory_lock", "?")
+    setup += rt.get("memory_lock", "?") + f", idle CPUs: {rt.get('cpu_idle', '?')}"
     t = s.since_start
     cells = (t.lateness_p50_us, t.lateness_p99_us, t.lateness_max_us)
     return (
         f"| biartic server loop ({setup}) | {t.ticks:,} | "
         + " | ".join(_us(v) for v in cells)
         + f" | {t.overruns} | {_background_cells(background)}"
+    )
+
+
+def _floor_row(floor: FloorResult, background: Background) -> str:
+    o = floor.report
+    idle = "idle CPUs polling" if floor.idle_poll else "idle CPUs may halt"
+    name = f"machine floor: the biartic clock with no work, {idle}"
+    cells = (o.lateness_p50_us, o.lateness_p99_us, o.lateness_max_us)
+    return (
+        f"| {name} | {o.ticks:,} | "
+        + " | ".join(_us(v) for v in cells)
+        + f" | {o.overruns} | {_background_cells(background)}"
+    )
+
+
+def _floor_notes(loops: RealtimeLoops) -> list[str]:
+    if not loops.machine_floors:
+        return []
+    return [
+        "",
+        "The machine-floor rows are bench/machine_floor.py: `configure_realtime` as in the "
+        "loop process (SCHED_FIFO 80, pinned, memory locked) and the same `DeadlineClock` "
+        "at 1 kHz, with nothing done between wake-ups, so no loop in Python can do better "
+        "on this machine in the same minutes. The halting row leaves out the loop's PM QoS "
+        "request (/dev/cpu_dma_latency held at 0 us), so idle CPUs halt as they do by "
+        "default; under a virtual machine a halted vCPU wakes when its host schedules it "
+        "again.",
+    ]
+
+
+def _floor_verdict(loops: RealtimeLoops) -> str:
+    polling = [f.report for f, _ in loops.machine_floors if f.idle_poll]
+    if not polling or polling[0].overruns == 0:
+        return ""
+    return (
+        f"; the machine itself overran {polling[0].overruns} times in as long with no work "
+        "(machine floor, idle CPUs polling)"
     )
 
 
@@ -80,6 +118,9 @@ def _quiet_lines(loops: RealtimeLoops) -> list[str]:
     found = disturbances("the biartic run", loops.server_background, loops.duration_s)
     for run, background in loops.soft_realtime_loops:
         found += disturbances(f"the SDK's run {run.setup}", background, loops.duration_s)
+    for floor, background in loops.machine_floors:
+        idle = "polling" if floor.idle_poll else "halting"
+        found += disturbances(f"the floor run ({idle})", background, loops.duration_s)
     if not found:
         return [
             f"The machine was quiet during every run (other CPU time and steal under "
@@ -112,7 +153,9 @@ def target_lines(loops: RealtimeLoops) -> list[str]:
     ]
     ran_s = t.ticks * 1e-3
     if t.overruns:
-        verdict = f"{_met(False)} ({t.overruns} overruns in {ran_s:.0f} s of loop)"
+        verdict = (
+            f"{_met(False)} ({t.overruns} overruns in {ran_s:.0f} s of loop{_floor_verdict(loops)})"
+        )
     elif s.exited is not None:
         verdict = f"{_met(False)} (the server exited {s.duration_s:.0f} s after `start`)"
     elif s.duration_s < TARGET_OVERRUN_FREE_S:
@@ -261,12 +304,14 @@ def realtime_lines(loops: RealtimeLoops) -> list[str]:
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
         _server_row(loops.server, loops.server_background),
         *(_sdk_row(run, background) for run, background in loops.soft_realtime_loops),
+        *(_floor_row(floor, background) for floor, background in loops.machine_floors),
         "",
         *_quiet_lines(loops),
         "",
         *_server_notes(loops.server),
         "",
         *_sdk_notes([run for run, _ in loops.soft_realtime_loops]),
+        *_floor_notes(loops),
         "",
         "Targets on this machine, for the biartic server:",
         "",

@@ -182,8 +182,8 @@ class ControlServer:
         if self._stop.is_set() or session is None:
             return
         keys = self.keys
-        telemetry = session.declare_publisher(
-            keys.telemetry, congestion_control=zenoh.CongestionControl.BLOCK
+        telemetry = session.declare_publisher(  # express: out now, not batched with later puts
+            keys.telemetry, congestion_control=zenoh.CongestionControl.BLOCK, express=True
         )
         status = session.declare_publisher(keys.status)
         events = session.declare_publisher(

@@ -15,9 +15,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from bench.background import Background
+from bench.machine_floor import FloorReport, FloorResult
 from bench.osl_loop import percentile, summarise
 from bench.realtime_loops import RealtimeLoops
-from bench.report_realtime import disturbances, target_lines
+from bench.report_realtime import disturbances, realtime_lines, target_lines
 from bench.server_loop import ServerLoopResult
 from bench.stats import Percentiles
 from bench.telemetry_watch import SeqGaps
@@ -171,3 +172,28 @@ def test_a_server_that_exits_early_misses_the_overrun_target() -> None:
     lines = target_lines(dataclasses.replace(loops, server=crashed))
     assert "**not met**" in lines[1]
     assert "exited 120 s after" in lines[1]
+
+
+def _floor(overruns: int, idle_poll: bool) -> tuple[FloorResult, Background]:
+    report = FloorReport(
+        ticks=300_000,
+        lateness_p50_us=0.1,
+        lateness_p99_us=3.0,
+        lateness_max_us=6000.0,
+        overruns=overruns,
+        realtime={"scheduler": "SCHED_FIFO 80"},
+    )
+    return FloorResult(idle_poll, report), Background(0.0, 0.0, ())
+
+
+def test_overruns_are_set_beside_the_machines_own_floor() -> None:
+    late = _loops(300.0, lateness_p99_us=2.0, overruns=40, latency_p99_us=400.0)
+    alone = target_lines(late)[1]
+    assert "**not met**" in alone
+    assert "machine itself" not in alone
+    floors = [_floor(37, idle_poll=True), _floor(900, idle_poll=False)]
+    beside = target_lines(dataclasses.replace(late, machine_floors=floors))[1]
+    assert "**not met**" in beside
+    assert "overran 37 times" in beside
+    rows = realtime_lines(dataclasses.replace(late, machine_floors=floors))
+    assert sum(line.startswith("| machine floor") for line in rows) == 2

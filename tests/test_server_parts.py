@@ -1,10 +1,15 @@
 """The server's parts with fixed inputs: parameter validation, the telemetry ring, the
-loop statistics and the deadline clock."""
+loop statistics, the deadline clock and the real-time set-up's PM QoS request."""
 
 from __future__ import annotations
 
 import math
+import os
+import struct
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +19,7 @@ from hypothesis import strategies as st
 from biartic.messages import TelemetrySample
 from server.loop_stats import LoopStats
 from server.params import PARAM_SPECS, ParamUpdateError, apply_update, decode_update
-from server.realtime import DeadlineClock
+from server.realtime import CPU_LATENCY_DEVICE, DeadlineClock
 from server.stack import ControlParams
 from server.telemetry_ring import (
     COMPUTE_COLUMN,
@@ -115,3 +120,32 @@ def test_deadline_clock_returns_at_deadlines_and_skips_missed_ones() -> None:
     before = time.monotonic_ns()
     clock.wait()
     assert time.monotonic_ns() >= before  # and it goes on from the next deadline
+
+
+_HOLD_LATENCY = """
+import sys
+from server.realtime import hold_cpu_latency_zero
+hold_cpu_latency_zero()
+print("held", flush=True)
+sys.stdin.readline()
+"""
+
+
+@pytest.mark.skipif(not os.access(CPU_LATENCY_DEVICE, os.R_OK | os.W_OK), reason="needs root")
+def test_the_loop_process_holds_idle_cpus_at_zero_wake_up_latency() -> None:
+    """While the request is held the kernel's CPU latency target reads 0 us."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", _HOLD_LATENCY],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    try:
+        assert child.stdout is not None
+        assert child.stdout.readline() == b"held\n"
+        with open(CPU_LATENCY_DEVICE, "rb") as device:
+            (target_us,) = struct.unpack("=i", device.read(4))
+        assert target_us == 0
+    finally:
+        child.communicate(b"\n", timeout=10)
+    assert child.returncode == 0
