@@ -46,6 +46,11 @@ class RigKeys:
         return self._key("telemetry")
 
     @property
+    def telemetry_batch(self) -> str:
+        """The same samples as `telemetry`, `TELEMETRY_BATCH_TICKS` to a message."""
+        return self._key("telemetry_batch")
+
+    @property
     def status(self) -> str:
         return self._key("status")
 
@@ -73,6 +78,10 @@ class RigKeys:
     def heartbeats(self) -> str:
         return self._key("heartbeat/*")
 
+
+TELEMETRY_BATCH_TICKS = 10
+"""Consecutive ticks in one `telemetry_batch` message (10 ms at 1 kHz): displays and
+recorders take a hundred messages a second instead of a thousand."""
 
 ALL_SERVERS = "biartic/*/alive"
 """Liveliness key expression that matches every rig's server."""

@@ -126,6 +126,25 @@ def _box_mesh(
     return corners, faces
 
 
+def _cylinder_mesh(
+    radius: float, height: float, segments: int
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint32]]:
+    """Vertices and outward-wound faces of a closed cylinder along z, centred on the origin."""
+    angles = np.arange(segments) * (2.0 * math.pi / segments)
+    ring = np.stack([radius * np.cos(angles), radius * np.sin(angles)], axis=1)
+    bottom = np.column_stack([ring, np.full(segments, -height / 2.0)])
+    top = np.column_stack([ring, np.full(segments, height / 2.0)])
+    centres = np.array([[0.0, 0.0, -height / 2.0], [0.0, 0.0, height / 2.0]])
+    vertices = np.vstack([bottom, top, centres]).astype(np.float32)
+    low, high = 2 * segments, 2 * segments + 1
+    faces = []
+    for i in range(segments):
+        j = (i + 1) % segments
+        faces += [[i, j, segments + j], [i, segments + j, segments + i]]  # the side
+        faces += [[low, j, i], [high, segments + i, segments + j]]  # the two caps
+    return vertices, np.array(faces, dtype=np.uint32)
+
+
 def _finite(value: float, last: float) -> float:
     return value if math.isfinite(value) else last
 
@@ -359,18 +378,20 @@ class LegScene:
         )
         # the cable is drawn with rigid pieces moved by pose updates: a browser applies
         # those every frame, while new geometry (a spline's points) waits for its UI to
-        # re-render and so lags the leg on a busy page
-        self._cable_pieces = [
-            scene.add_cylinder(
-                f"/leg/cable/{i}",
-                radius=CABLE_RADIUS_M,
-                height=CABLE_PIECE_LENGTH_M,
-                color=_CABLE_SLACK,
-                radial_segments=8,
-                cast_shadow=False,
-            )
-            for i in range(CABLE_PIECES)
-        ]
+        # re-render and so lags the leg on a busy page. The pieces are instances of one
+        # batched mesh: a frame moves all of them with two messages, not eighteen.
+        vertices, faces = _cylinder_mesh(CABLE_RADIUS_M, CABLE_PIECE_LENGTH_M, 8)
+        self._cable = scene.add_batched_meshes_simple(
+            "/leg/cable",
+            vertices,
+            faces,
+            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (CABLE_PIECES, 1)),
+            batched_positions=np.zeros((CABLE_PIECES, 3)),
+            batched_colors=_CABLE_SLACK,
+            cast_shadow=False,
+            lod="off",
+        )
+        self._cable_colour: Rgb = _CABLE_SLACK
         self._cable_points = np.zeros((CABLE_POINTS, 3), dtype=np.float32)
         # torque arcs about the knee and ankle axes, in the shank's frame
         self._knee_arc, self._knee_head = _add_torque(
@@ -433,12 +454,12 @@ class LegScene:
         )
         step = CABLE_COLOUR_STEP_N
         colour = cable_color(round(self._force_N / step) * step)
-        for piece, (centre, wxyz) in zip(
-            self._cable_pieces, cable_piece_poses(self._cable_points), strict=True
-        ):
-            piece.position = centre
-            piece.wxyz = wxyz
-            piece.color = colour
+        poses = cable_piece_poses(self._cable_points)
+        self._cable.batched_positions = np.array([centre for centre, _ in poses])
+        self._cable.batched_wxyzs = np.array([wxyz for _, wxyz in poses])
+        if colour != self._cable_colour:
+            self._cable.batched_colors = np.array(colour, dtype=np.uint8)
+            self._cable_colour = colour
 
         self._show_torque(self._knee_arc, self._knee_head, self._knee_torque_Nm, _KNEE_ARC)
         self._show_torque(self._ankle_arc, self._ankle_head, self._ankle_torque_Nm, _ANKLE_ARC)
@@ -505,11 +526,14 @@ class LegScene:
     @property
     def cable_pieces(self) -> list[tuple[Vec, Vec]]:
         """(position, wxyz) of the cable's pieces as sent, world frame."""
-        return [(np.array(p.position), np.array(p.wxyz)) for p in self._cable_pieces]
+        cable = self._cable
+        return list(
+            zip(np.array(cable.batched_positions), np.array(cable.batched_wxyzs), strict=True)
+        )
 
     @property
     def cable_color(self) -> Rgb:
-        return self._cable_pieces[0].color
+        return self._cable_colour
 
     @property
     def ankle_arc_points(self) -> npt.NDArray[np.float32] | None:

@@ -52,7 +52,7 @@ class RigClient:
         keys = self.keys
         s = self._session
         self._declared = [
-            s.declare_subscriber(keys.telemetry, self._on_telemetry),
+            s.declare_subscriber(keys.telemetry_batch, self._on_telemetry),
             s.declare_subscriber(keys.status, self._on_status),
             s.declare_subscriber(keys.events, self._on_event),
             s.liveliness().declare_subscriber(keys.alive, self._on_alive, history=True),

@@ -2,7 +2,8 @@
 
 `ControlServer.run()` starts the loop process (server/loop_process.py), opens one Zenoh
 session with biartic's explicit configuration, and serves the bus contract of
-docs/bus.md under biartic/<rig>/: telemetry (every tick), status (twice a second),
+docs/bus.md under biartic/<rig>/: telemetry (every tick, and batched:
+server/telemetry_pump.py), status (twice a second),
 events, the params and command queryables, the liveliness token, and the consoles'
 heartbeats for the deadman. Everything here runs off the loop's critical path: the
 loop only writes shared memory and answers its inbox between ticks.
@@ -33,15 +34,8 @@ from server.loop_process import run_loop_process
 from server.loop_stats import LoopStats
 from server.params import ParamUpdateError, apply_update, decode_update, describe
 from server.rig_loop import COMMANDS, RigSpec, prepare_change
-from server.telemetry_ring import (
-    COMPUTE_COLUMN,
-    DEADMAN_REQUESTS,
-    ESTOP_REQUESTS,
-    LATENESS_COLUMN,
-    SAMPLE_AGE_NS,
-    TelemetryRing,
-    samples_of_rows,
-)
+from server.telemetry_pump import TelemetryPump
+from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
 
 _REPLY_TIMEOUT_S = 2.0
 _STATUS_PERIOD_S = 0.5
@@ -100,7 +94,7 @@ class ControlServer:
         self.params = self.spec.params
         self.state = "idle"
         self.faults: list[str] = []
-        self.seq = 0
+        self._pump: TelemetryPump | None = None
         self.realtime: dict[str, str] = {}
         self.consoles: dict[str, float] = {}
         self._deadman_armed = False
@@ -182,9 +176,17 @@ class ControlServer:
         if self._stop.is_set() or session is None:
             return
         keys = self.keys
-        telemetry = session.declare_publisher(  # express: out now, not batched with later puts
-            keys.telemetry, congestion_control=zenoh.CongestionControl.BLOCK, express=True
+        block = zenoh.CongestionControl.BLOCK
+        assert self._notify is not None
+        pump = TelemetryPump(
+            self._ring,
+            self._notify.fileno(),
+            self.stats,
+            # express: out now, not held back to share a batch with later puts
+            session.declare_publisher(keys.telemetry, congestion_control=block, express=True),
+            session.declare_publisher(keys.telemetry_batch, congestion_control=block),
         )
+        self._pump = pump
         status = session.declare_publisher(keys.status)
         events = session.declare_publisher(
             keys.events, congestion_control=zenoh.CongestionControl.BLOCK
@@ -194,7 +196,7 @@ class ControlServer:
         heartbeats = session.declare_subscriber(keys.heartbeats, self._on_heartbeat)
         alive = session.liveliness().declare_token(keys.alive)
         self._threads = [
-            threading.Thread(target=self._pump_telemetry, args=(telemetry,), daemon=True),
+            threading.Thread(target=pump.run, daemon=True),
             threading.Thread(target=self._pump_events, args=(events,), daemon=True),
         ]
         for thread in self._threads:
@@ -257,7 +259,7 @@ class ControlServer:
             state=self.state,
             faults=list(self.faults),
             params=describe(self.params, self._ring.read_applied() or None),
-            seq=self.seq,
+            seq=self._pump.seq if self._pump is not None else 0,
             uptime_s=now - self._started_s,
             loop_last_second=self.stats.last_second(),
             loop_since_start=self.stats.since_start(),
@@ -273,28 +275,6 @@ class ControlServer:
         )
 
     # the pumps --------------------------------------------------------------------------
-
-    def _pump_telemetry(self, publisher: zenoh.Publisher) -> None:
-        """Wakes on the loop's byte per tick (raw bytes on the pipe, no pickling)."""
-        ring = self._ring
-        assert self._notify is not None
-        fd = self._notify.fileno()
-        while True:
-            try:
-                if not os.read(fd, 4096):
-                    return  # the loop process closed its end: it has exited
-            except OSError:
-                return
-            rows = ring.read_new()
-            if not len(rows):
-                continue
-            self.stats.add(rows[:, LATENESS_COLUMN], rows[:, COMPUTE_COLUMN])
-            samples = samples_of_rows(rows)
-            self.seq = samples[-1].seq
-            try:
-                publisher.put(msgspec.json.encode(samples))
-            except zenoh.ZError:
-                return  # the session closed under us: shutting down
 
     def _pump_events(self, publisher: zenoh.Publisher) -> None:
         outbox = self._outbox

@@ -1,6 +1,6 @@
 """`biartic server --sim` as a real process, seen only through a plain Zenoh client.
 
-Telemetry without gaps, every parameter read and set (valid values show in telemetry,
+Telemetry without gaps (every tick, and the batched stream), every parameter read and set (valid values show in telemetry,
 invalid ones are rejected naming the field and change nothing), the command sequence
 start, estop (currents zero from the next tick), refused start, reset, start, stop, the
 status and the events, fault injection through the bus, the deadman and a clean SIGTERM.
@@ -8,6 +8,7 @@ status and the events, fault injection through the bus, the deadman and a clean 
 
 from __future__ import annotations
 
+import json
 import signal
 import time
 from collections.abc import Iterator
@@ -79,6 +80,30 @@ def test_telemetry_has_no_gap_in_seq_for_ten_seconds(
         "bowden_current_A", "kappa",
     }  # fmt: skip
     assert required <= set(window[-1])
+
+
+def test_the_batched_stream_carries_the_same_ticks_ten_at_a_time(
+    server: ServerClient, telemetry: Collector
+) -> None:
+    sizes: list[int] = []
+    batches = Collector()
+
+    def on_batch(sample: zenoh.Sample) -> None:
+        batches.add_json(sample)
+        sizes.append(len(json.loads(sample.payload.to_bytes())))
+
+    subscriber = server.session.declare_subscriber(server.keys.telemetry_batch, on_batch)
+    try:
+        time.sleep(3.0)
+    finally:
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
+    batched = batches.snapshot()
+    seqs = np.array([_number(s["seq"]) for s in batched])
+    assert len(seqs) > 1500
+    assert np.all(np.diff(seqs) == 1)
+    assert np.median(sizes) == 10  # ten ticks of 1 ms each
+    every_tick = {int(_number(s["seq"])): s for s in telemetry.snapshot()}
+    assert all(every_tick[int(_number(s["seq"]))] == s for s in batched[:-20])
 
 
 def test_params_get_lists_every_parameter_with_unit_and_range(server: ServerClient) -> None:
