@@ -1,0 +1,96 @@
+"""What a biartic session file is: MCAP with JSON messages and JSON-schema schemas.
+
+One channel per bus key of the rig, the topic being the key itself:
+
+| topic | schema | one message per | log time |
+| --- | --- | --- | --- |
+| `biartic/<rig>/telemetry` | `biartic.TelemetrySample` | tick | `t_s` in ns |
+| `biartic/<rig>/status` | `biartic.Status` | status received | `seq` x 1 ms in ns |
+| `biartic/<rig>/events` | `biartic.Event` | event | `t_s` in ns |
+| `biartic/<rig>/params` | `biartic.ParamSet` | parameter set: at the start, after each change | the tick it took effect, in ns |
+
+Log times are the rig's tick time (ticks since the loop started x 1 ms), so every
+channel shares one time axis; publish times are the recorder's wall clock
+(`time.time_ns()`) when the message arrived. Telemetry messages carry `seq` as their
+MCAP sequence number. Chunks are zstd-compressed and closed at least once a second, so a
+file whose writer died keeps everything up to its last closed chunk (`recover`).
+
+Metadata records:
+- `biartic.session` at the start: rig, software versions, the UTC start time, the start
+  parameters as JSON, the user's mass, the session mode (`auto` or `continuous`);
+- `biartic.notes`: the operator's notes, written whenever they change and again at
+  the end (the newest record counts);
+- `biartic.result` at the end: samples, first and last seq, gaps and missing ticks,
+  how the session ended.
+The attachment `controller_design.json` holds the server's controller design (gains and
+bandwidths) as the server reported it at the start.
+Dataflow position: the contract between the recorder, replay, report and other tools.
+"""
+
+from __future__ import annotations
+
+import json
+
+import msgspec
+
+from biartic.messages import Event, ParamInfo, Status, TelemetrySample
+
+PROFILE = "biartic"
+SCHEMA_ENCODING = "jsonschema"
+MESSAGE_ENCODING = "json"
+SESSION_METADATA = "biartic.session"
+NOTES_METADATA = "biartic.notes"
+RESULT_METADATA = "biartic.result"
+DESIGN_ATTACHMENT = "controller_design.json"
+FILE_SUFFIX = ".mcap"
+FLUSH_PERIOD_S = 1.0
+"""A chunk is closed (and the file synced) at least this often: what a crash can lose."""
+
+
+class ParamSet(msgspec.Struct, frozen=True, kw_only=True):
+    """Every parameter as the server's params queryable replies, and the tick it held from."""
+
+    seq: int
+    params: dict[str, ParamInfo]
+
+
+CHANNELS: dict[str, type[msgspec.Struct]] = {
+    "telemetry": TelemetrySample,
+    "status": Status,
+    "events": Event,
+    "params": ParamSet,
+}
+"""The leaf of each topic (biartic/<rig>/<leaf>) and the declaration of its messages."""
+
+
+def topic(rig: str, leaf: str) -> str:
+    return f"biartic/{rig}/{leaf}"
+
+
+def schema_name(leaf: str) -> str:
+    return f"biartic.{CHANNELS[leaf].__name__}"
+
+
+def json_schema(leaf: str) -> bytes:
+    """The JSON schema of a channel's messages, generated from their declaration.
+
+    Numbers may also be null: JSON has no NaN, and a non-finite reading is sent as null.
+    """
+    schema = msgspec.json.schema(CHANNELS[leaf])
+    return json.dumps(_nullable_numbers(schema), sort_keys=True).encode()
+
+
+def _nullable_numbers(node: object) -> object:
+    if isinstance(node, dict):
+        out = {key: _nullable_numbers(value) for key, value in node.items()}
+        if out.get("type") == "number":
+            out["type"] = ["number", "null"]
+        return out
+    if isinstance(node, list):
+        return [_nullable_numbers(item) for item in node]
+    return node
+
+
+def tick_ns(t_s: float) -> int:
+    """A tick time in s as an MCAP log time in ns (never negative)."""
+    return max(round(t_s * 1e9), 0)
