@@ -1,4 +1,4 @@
-"""What a biartic session file is: MCAP with JSON messages and JSON-schema schemas.
+r"""What a biartic session file is: MCAP with JSON messages and JSON-schema schemas.
 
 One channel per bus key of the rig, the topic being the key itself:
 
@@ -7,7 +7,9 @@ One channel per bus key of the rig, the topic being the key itself:
 | `biartic/<rig>/telemetry` | `biartic.TelemetrySample` | tick | `t_s` in ns |
 | `biartic/<rig>/status` | `biartic.Status` | status received | `seq` x 1 ms in ns |
 | `biartic/<rig>/events` | `biartic.Event` | event | `t_s` in ns |
-| `biartic/<rig>/params` | `biartic.ParamSet` | parameter set: at the start, after each change | the tick it took effect, in ns |
+| `biartic/<rig>/params` | `biartic.ParamSet` | parameter set (\*) | its `seq` x 1 ms in ns |
+
+(\*) at the start of the session and after each parameter change.
 
 Log times are the rig's tick time (ticks since the loop started x 1 ms), so every
 channel shares one time axis; publish times are the recorder's wall clock
@@ -17,7 +19,9 @@ file whose writer died keeps everything up to its last closed chunk (`recover`).
 
 Metadata records:
 - `biartic.session` at the start: rig, software versions, the UTC start time, the start
-  parameters as JSON, the user's mass, the session mode (`auto` or `continuous`);
+  parameters as JSON, the user's mass, the session mode (`auto`, `manual`,
+  `continuous` or `simulated`), and `toe_off_phase` (the normative toe-off at the start's
+  gait speed, which the stride metrics use to tell swing from telemetry alone);
 - `biartic.notes`: the operator's notes, written whenever they change and again at
   the end (the newest record counts);
 - `biartic.result` at the end: samples, first and last seq, gaps and missing ticks,

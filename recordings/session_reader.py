@@ -35,6 +35,7 @@ from mcap.stream_reader import StreamReader
 from biartic.messages import Event, Status, TelemetrySample, decode_telemetry
 from recordings.format import CHANNELS, DESIGN_ATTACHMENT, PROFILE, ParamSet
 
+
 class SessionFileError(ValueError):
     def __init__(self, path: Path, problem: str) -> None:
         super().__init__(f"{path}: {problem}")
@@ -65,7 +66,7 @@ def iter_records(
     """Every record in file order; a file cut short ends at its last whole record.
 
     Raises SessionFileError for a file that is not MCAP or is corrupt within a record
-    that is whole (a CRC mismatch); `TruncatedFile` is raised at the end of a file cut
+    that is whole (a CRC mismatch); `TruncatedFileError` is raised at the end of a file cut
     short, after everything before the cut was yielded.
     """
     try:
@@ -86,17 +87,19 @@ def iter_records(
                 if first:
                     raise SessionFileError(path, f"not an MCAP file ({error})") from None
                 if type(error).__name__ == "EndOfFile":
-                    raise TruncatedFile(path, "the file ends inside a record") from None
+                    raise TruncatedFileError(path, "the file ends inside a record") from None
                 raise SessionFileError(path, f"corrupt: {error}") from None
             except (ValueError, struct.error) as error:
-                raise TruncatedFile(path, f"the file ends in a damaged record ({error})") from None
+                raise TruncatedFileError(
+                    path, f"the file ends in a damaged record ({error})"
+                ) from None
             first = False
             yield record
             if progress is not None and size:
                 progress(min(stream.tell() / size, 1.0))
 
 
-class TruncatedFile(SessionFileError):
+class TruncatedFileError(SessionFileError):
     """The file stops before its footer; everything before the cut was read."""
 
 
@@ -124,7 +127,7 @@ def read_session(path: Path, progress: Callable[[float], None] | None = None) ->
                 session.design = _json_object(path, record.data)
             elif isinstance(record, Footer):
                 session.complete = True
-    except TruncatedFile as cut:
+    except TruncatedFileError as cut:
         session.problem = cut.problem
     if not seen_header:
         raise SessionFileError(path, "not a biartic session (no MCAP header)")
@@ -141,9 +144,7 @@ def _leaf(path: Path, topic: str, session: Session) -> str:
     return parts[2]
 
 
-def _add_message(
-    session: Session, channels: dict[int, str], record: Message, path: Path
-) -> None:
+def _add_message(session: Session, channels: dict[int, str], record: Message, path: Path) -> None:
     leaf = channels.get(record.channel_id)
     if leaf is None:
         raise SessionFileError(path, f"a message on unknown channel {record.channel_id}")

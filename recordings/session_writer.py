@@ -11,6 +11,7 @@ Dataflow position: the recorder's disk side.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -58,6 +59,7 @@ class SessionWriter:
         start_params: dict[str, float],
         user_mass_kg: float,
         design: dict[str, object] | None = None,
+        toe_off_phase: float | None = None,
     ) -> None:
         self.path = path
         self.rig = rig
@@ -83,6 +85,7 @@ class SessionWriter:
                 "start_params": json.dumps(start_params, sort_keys=True),
                 "user_mass_kg": f"{user_mass_kg:g}",
                 "mode": mode,
+                "toe_off_phase": "" if toe_off_phase is None else f"{toe_off_phase:.6g}",
             },
         )
         if design is not None:
@@ -160,7 +163,7 @@ class SessionWriter:
 
     def sync(self) -> None:
         """Close the chunk in progress and put everything on the disk."""
-        self._writer.flush()
+        self._writer.flush()  # type: ignore[no-untyped-call]
         os.fsync(self._file.fileno())
         self.bytes_written = self._file.tell()
         self._next_flush_s = time.monotonic() + FLUSH_PERIOD_S
@@ -181,7 +184,7 @@ class SessionWriter:
                     "ended": ended,
                 },
             )
-            self._writer.finish()
+            self._writer.finish()  # type: ignore[no-untyped-call]
             os.fsync(self._file.fileno())
             self.bytes_written = self._file.tell()
         finally:
@@ -189,7 +192,5 @@ class SessionWriter:
 
     def abandon(self) -> None:
         """After a write failed: close the file as it is (recoverable up to its last chunk)."""
-        try:
+        with contextlib.suppress(OSError):
             self._file.close()
-        except OSError:
-            pass
