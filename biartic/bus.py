@@ -67,6 +67,20 @@ class RigKeys:
         return self._key("command")
 
     @property
+    def design(self) -> str:
+        """Queryable: the controllers' design (gains, bandwidths) as the loop built them."""
+        return self._key("design")
+
+    @property
+    def recorder(self) -> str:
+        """Queryable of the rig's recorder: record on or off, the operator's notes."""
+        return self._key("recorder")
+
+    @property
+    def recorder_status(self) -> str:
+        return self._key("recorder/status")
+
+    @property
     def alive(self) -> str:
         """The server's liveliness token."""
         return self._key("alive")

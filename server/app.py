@@ -96,6 +96,8 @@ class ControlServer:
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None
         self.realtime: dict[str, str] = {}
+        self.design: dict[str, object] = {}
+        """The loop's controller design, as it reported it when ready."""
         self.consoles: dict[str, float] = {}
         self._deadman_armed = False
         self._stop = threading.Event()
@@ -170,6 +172,7 @@ class ControlServer:
         if not (isinstance(message, tuple) and message[0] == "ready"):
             raise LoopProcessError(f"the loop process said {message!r} instead of ready")
         self.realtime = dict(message[1])
+        self.design = dict(message[2])
 
     def _serve(self) -> None:
         session = self._session
@@ -193,6 +196,7 @@ class ControlServer:
         )
         params = session.declare_queryable(keys.params, self._on_params_query)
         command = session.declare_queryable(keys.command, self._on_command_query)
+        design = session.declare_queryable(keys.design, self._on_design_query)
         heartbeats = session.declare_subscriber(keys.heartbeats, self._on_heartbeat)
         alive = session.liveliness().declare_token(keys.alive)
         self._threads = [
@@ -221,6 +225,7 @@ class ControlServer:
         alive.undeclare()  # type: ignore[no-untyped-call]
         params.undeclare()  # type: ignore[no-untyped-call]
         command.undeclare()  # type: ignore[no-untyped-call]
+        design.undeclare()  # type: ignore[no-untyped-call]
         heartbeats.undeclare()  # type: ignore[no-untyped-call]
 
     def _shutdown(self) -> None:
@@ -355,6 +360,9 @@ class ControlServer:
         if answer is None:
             return Reply(ok=False, state=self.state, error="the loop did not answer within 2 s")
         return Reply(ok=True, state=str(answer[4]), seq=int(str(answer[5])))
+
+    def _on_design_query(self, query: zenoh.Query) -> None:
+        query.reply(self.keys.design, msgspec.json.encode(self.design))
 
     def _on_params_query(self, query: zenoh.Query) -> None:
         payload = _payload(query)

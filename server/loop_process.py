@@ -45,7 +45,7 @@ def run_loop_process(
     notify_fd = notify.fileno()  # raw bytes on the pipe: a full pipe must never block a tick
     os.set_blocking(notify_fd, False)
     loop = RigLoop(spec, lambda event: outbox.send(("event", event)))
-    outbox.send(("ready", setup.as_dict()))
+    outbox.send(("ready", setup.as_dict(), loop.design()))
     period = spec.period_s
     clock = DeadlineClock(period)
     estops = ring.requests(ESTOP_REQUESTS)

@@ -32,6 +32,7 @@ from drivers.sim.rig import SimRigConfig, SimulatedRig
 from drivers.sim.wearer import WearerGait
 from drivers.sim.wearer_params import WearerParams
 from server.clock import Tick
+from server.control.design_summary import design_dict
 from server.normative import ankle_reference, normative_curves
 from server.params import PARAM_SPECS, params_as_dict
 from server.reference import ReferenceTable
@@ -107,6 +108,7 @@ class RigLoop:
             wearer=wearer, seed=spec.seed, mismatch=spec.mismatch, period_s=spec.period_s
         )
         self.rig = SimulatedRig(config, curves)
+        self._toe_off_phase = curves.toe_off_phase
         rig = self.rig
         self.faulty = FaultyDevices(rig.devices, clock_s=lambda: rig.time_s)
         self.stack = ControlStack(
@@ -206,6 +208,17 @@ class RigLoop:
             new=changed,
             who=change.who,
         )
+
+    def design(self) -> dict[str, object]:
+        """The controllers as designed, and what the stride metrics need to read a run."""
+        stack = self.stack
+        return {
+            "controller": str(self.spec.controller),
+            "period_s": self.spec.period_s,
+            "ankle": design_dict(stack.ankle_controller),
+            "bowden": design_dict(stack.bowden_controller),
+            "toe_off_phase": self._toe_off_phase,
+        }
 
     def inject(self, fault: InjectedFault, who: str = "") -> None:
         self.faulty.inject(fault)

@@ -23,6 +23,7 @@ from biartic.messages import TelemetrySample
 from server.loop_stats import LoopStats
 from server.telemetry_ring import COMPUTE_COLUMN, LATENESS_COLUMN, TelemetryRing, samples_of_rows
 
+
 class TelemetryPump:
     """`run()` until the loop process closes its end of the pipe or the session closes."""
 

@@ -1,7 +1,8 @@
 """`biartic server --sim` as a real process, seen only through a plain Zenoh client.
 
-Telemetry without gaps (every tick, and the batched stream), every parameter read and set (valid values show in telemetry,
-invalid ones are rejected naming the field and change nothing), the command sequence
+Telemetry without gaps (every tick, and the batched stream), every parameter read and
+set (valid values show in telemetry, invalid ones are rejected naming the field and
+change nothing), the command sequence
 start, estop (currents zero from the next tick), refused start, reset, start, stop, the
 status and the events, fault injection through the bus, the deadman and a clean SIGTERM.
 """
