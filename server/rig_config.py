@@ -10,6 +10,8 @@
     [sim]
     seed = 1
     mismatch = 0.0
+    [console]                # read by `biartic console --config` (the operator PIN)
+    operator_pin = "4711"
 
 Every error names the file and the field. Dataflow position: start-up of the server.
 """
@@ -26,7 +28,8 @@ from server.rig_loop import RigSpec
 from server.safety import SafetyLimits
 from server.stack import ControlParams
 
-_SECTIONS = {"rig", "params", "safety", "sim"}
+_SECTIONS = {"rig", "params", "safety", "sim", "console"}
+"""`[console]` (the operator PIN) is the console's to read: console/console_config.py."""
 _DRIVERS = ("sim",)
 
 

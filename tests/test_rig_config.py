@@ -70,3 +70,19 @@ def test_each_bad_file_names_the_file_and_field(tmp_path: Path, text: str, field
 def test_a_missing_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(RigConfigError, match=r"rig\.toml"):
         load_rig_config(tmp_path / "rig.toml")
+
+
+def test_the_console_reads_its_name_and_pin_from_the_same_file(tmp_path: Path) -> None:
+    from console.console_config import ConsoleConfigError, load_console_config  # noqa: PLC0415
+
+    path = tmp_path / "RIG.toml"
+    path.write_text('[rig]\nname = "lab-a"\n[console]\noperator_pin = "4711"\n')
+    config = load_console_config(path)
+    assert (config.rig, config.operator_pin) == ("lab-a", "4711")
+    load_rig_config(path)  # the server accepts the console's section and leaves it alone
+    path.write_text('[console]\noperator_pin = "12"\n')
+    with pytest.raises(ConsoleConfigError, match=r"RIG.toml: console.operator_pin: .*4 char"):
+        load_console_config(path)
+    path.write_text('[console]\npin = "1234"\n')
+    with pytest.raises(ConsoleConfigError, match=r"console.pin: unknown field"):
+        load_console_config(path)

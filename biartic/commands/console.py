@@ -1,7 +1,7 @@
 """`biartic console`: the operator console of one rig, in the browser (console/app.py).
 
-    biartic console [--rig NAME] [--connect ENDPOINT]... [--host 127.0.0.1] [--port 8080]
-                    [--operator-pin PIN] [--window SECONDS]
+    biartic console [--rig NAME] [--config RIG.toml] [--connect ENDPOINT]...
+                    [--host 127.0.0.1] [--port 8080] [--operator-pin PIN] [--window SECONDS]
 
 Bound to 127.0.0.1 by default, where every browser is an operator. On another interface
 observers can watch and only a browser that entered the operator PIN can control.
@@ -14,6 +14,7 @@ import argparse
 import signal
 import sys
 import threading
+from pathlib import Path
 from types import FrameType
 
 import zenoh
@@ -24,7 +25,13 @@ from biartic.commands.arguments import Subparsers, finite_float
 
 def register(subparsers: Subparsers) -> None:
     parser = subparsers.add_parser("console", help="the operator console of a rig, in the browser")
-    parser.add_argument("--rig", default=DEFAULT_RIG, help=f"rig name (default {DEFAULT_RIG})")
+    parser.add_argument("--rig", default=None, help=f"rig name (default {DEFAULT_RIG})")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="RIG.toml",
+        help="the rig's config file: its name and [console] operator_pin",
+    )
     parser.add_argument(
         "--connect", action="append", metavar="ENDPOINT",
         help=f"Zenoh endpoint of the server or a router (default {DEFAULT_ENDPOINT}); repeatable",
@@ -44,7 +51,19 @@ def register(subparsers: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from console.app import Console, ConsoleOptions  # noqa: PLC0415 (viser loads only here)
+    from console.console_config import (  # noqa: PLC0415
+        ConsoleConfig,
+        ConsoleConfigError,
+        load_console_config,
+    )
 
+    try:
+        config = ConsoleConfig() if args.config is None else load_console_config(args.config)
+    except ConsoleConfigError as error:
+        print(f"biartic console: error: {error}", file=sys.stderr)
+        return 2
+    args.rig = args.rig or config.rig  # the command line wins over the file
+    args.operator_pin = args.operator_pin or config.operator_pin
     try:
         check_rig_name(args.rig)
         if not 1 <= args.port <= 65535:
