@@ -132,6 +132,8 @@ class SimulationResult:
     reference_source: str
     designs: dict[str, dict[str, object]]
     """The ankle's and the Bowden cable's controller design, as run."""
+    toe_off_phase: float
+    """The normative toe-off at the run's gait speed (what a recording of it carries)."""
 
     def to_dict(self) -> dict[str, object]:
         """Config, flat metrics and tables, speed and designs; JSON-ready, no NaN."""
@@ -232,6 +234,7 @@ def run_simulation(
             "ankle": _design_dict(walk.stack.ankle_controller),
             "bowden": _design_dict(walk.stack.bowden_controller),
         },
+        toe_off_phase=toe_off,
     )
 
 

@@ -2,20 +2,25 @@
 
 Arguments become a `SimulationConfig` (whose ranges are the only ones), the run is
 `server.simulate.run_simulation`, the report `biartic.report`. stdout carries only the
-report (or, with `--json`, one JSON object); progress goes to stderr.
+report (or, with `--json`, one JSON object); progress goes to stderr. `--record FILE`
+writes the run's telemetry as a session file (recordings/format.py, mode `simulated`),
+which `biartic report` reads like any recorded session.
 Dataflow position: entry point around the offline loop.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import sys
 from pathlib import Path
 from typing import TextIO
 
+from biartic.bus import SERVER_VERSION
 from biartic.commands.arguments import Subparsers, finite_float, whole_number
 from biartic.report import report_lines
+from recordings.session_writer import SessionWriter
 from server.normative import ReferenceCurveError
 from server.simulate import (
     SimulationConfig,
@@ -38,6 +43,9 @@ OPTIONS = {
     "reference_csv": "--reference-csv",
 }
 """The option of each SimulationConfig field, to name it in error messages."""
+RECORD_RIG = "sim"
+RECORD_BATCH_TICKS = 1000
+"""Samples per `SessionWriter.add_samples` call when recording a run."""
 
 
 def register(subparsers: Subparsers) -> None:
@@ -84,6 +92,13 @@ def register(subparsers: Subparsers) -> None:
         help="the paper's controller without biartic's extensions (docs/control.md)",
     )
     add("--json", action="store_true", help="print one JSON object instead of the report")
+    add(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the run as a session file (.mcap) for biartic report; never overwrites",
+    )
     parser.set_defaults(run=lambda args: run(args, parser))
 
 
@@ -111,6 +126,12 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     config = config_from_args(args, parser)
+    record: Path | None = args.record
+    if record is not None:  # before the run, which may take minutes
+        if record.exists():
+            parser.error(f"argument --record: {record} exists; a session file is never overwritten")
+        if not record.parent.is_dir():
+            parser.error(f"argument --record: {record.parent} is not a directory")
     progress = Progress(sys.stderr, config.duration_s)
     try:
         result = run_simulation(config, progress)
@@ -122,7 +143,54 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         print(json.dumps(result.to_dict(), allow_nan=False))
     else:
         print("\n".join(text_lines(result)))
+    if record is not None:
+        try:
+            samples = record_session(result, record)
+        except OSError as error:
+            print(f"biartic simulate: error: cannot record to {record}: {error}", file=sys.stderr)
+            return 1
+        print(f"recorded {samples} samples to {record}", file=sys.stderr)
     return 0
+
+
+def record_session(result: SimulationResult, path: Path) -> int:
+    """Write the run as a complete session file; returns the samples written.
+
+    Raises OSError, FileExistsError among them (the file is opened with "xb").
+    """
+    c = result.config
+    design: dict[str, object] = dict(result.designs)
+    writer = SessionWriter(
+        path,
+        RECORD_RIG,
+        software_version=_software_version(),
+        server_version=SERVER_VERSION,
+        mode="simulated",
+        start_params={
+            "kappa": c.kappa,
+            "ankle_stiffness_Nm_per_rad_kg": c.stiffness_Nm_per_rad_kg,
+            "gait_speed_m_s": c.speed_m_s,
+            "user_mass_kg": c.mass_kg,
+        },
+        user_mass_kg=c.mass_kg,
+        design=design,
+        toe_off_phase=result.toe_off_phase,
+    )
+    try:
+        for start in range(0, len(result.samples), RECORD_BATCH_TICKS):
+            writer.add_samples(result.samples[start : start + RECORD_BATCH_TICKS])
+        writer.close(ended="simulation finished")
+    except OSError:
+        writer.abandon()
+        raise
+    return writer.samples
+
+
+def _software_version() -> str:
+    try:
+        return importlib.metadata.version("biartic")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def text_lines(result: SimulationResult) -> list[str]:
@@ -143,24 +211,45 @@ def text_lines(result: SimulationResult) -> list[str]:
 
 
 class Progress:
-    """Fraction done on stderr: one updating line on a terminal, else a line per 10 %."""
+    """Fraction done on stderr: one updating line on a terminal, else a line per 10 %.
 
-    def __init__(self, stream: TextIO, duration_s: float) -> None:
+    `total` is in `unit` (simulated seconds by default); a terminal line is rewritten only
+    when its text changes, so a caller may report as often as it likes.
+    """
+
+    def __init__(
+        self,
+        stream: TextIO,
+        total: float,
+        *,
+        label: str = "simulating",
+        unit: str = "s",
+        decimals: int = 0,
+    ) -> None:
         self.stream = stream
-        self.duration_s = duration_s
+        self.total = total
+        self.label = label
+        self.unit = unit
+        self.decimals = decimals
         self.interactive = stream.isatty()
         self._next_tenth = 0
         self._open_line = False
+        self._shown = ""
 
     def __call__(self, fraction: float) -> None:
         percent = 100.0 * fraction
-        simulated = f"{fraction * self.duration_s:.0f} of {self.duration_s:g} s"
+        done = f"{fraction * self.total:.{self.decimals}f} of {self.total:g} {self.unit}"
+        text = f"{self.label}: {percent:3.0f} % ({done})"
         if self.interactive:
-            self.stream.write(f"\rsimulating: {percent:3.0f} % ({simulated})")
-            self._open_line = True
+            if text == self._shown:
+                return
+            self.stream.write(f"\r{text}")
+            self._shown, self._open_line = text, True
         elif fraction * 10.0 >= self._next_tenth - 1e-9:
-            self.stream.write(f"simulating: {percent:3.0f} % ({simulated})\n")
+            self.stream.write(f"{text}\n")
             self._next_tenth = int(fraction * 10.0 + 1e-9) + 1
+        else:
+            return
         self.stream.flush()
 
     def close(self) -> None:
