@@ -81,6 +81,11 @@ class RigKeys:
         return self._key("recorder/status")
 
     @property
+    def replay(self) -> str:
+        """A replay's control queryable (`biartic replay`); live servers have none."""
+        return self._key("replay")
+
+    @property
     def alive(self) -> str:
         """The server's liveliness token."""
         return self._key("alive")

@@ -1,4 +1,5 @@
-"""The `biartic` command line: `biartic design`, `simulate`, `server`, `console`, `up`.
+"""The `biartic` command line: `design`, `simulate`, `report`, `server`, `console`, `up`,
+`record`, `recover` and `replay`.
 
 Dataflow position: the outermost entry point; each subcommand lives in
 `biartic.commands` and returns the process's exit status. Argument errors exit with
@@ -10,7 +11,17 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from biartic.commands import console, design, server, simulate, up
+from biartic.commands import (
+    console,
+    design,
+    record,
+    recover,
+    replay,
+    report,
+    server,
+    simulate,
+    up,
+)
 from biartic.commands.arguments import OneLineErrorParser
 
 Command = Callable[[argparse.Namespace], int]
@@ -24,9 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
     design.register(subparsers)
     simulate.register(subparsers)
+    report.register(subparsers)
     server.register(subparsers)
     console.register(subparsers)
     up.register(subparsers)
+    replay.register(subparsers)
+    record.register(subparsers)
+    recover.register(subparsers)
     return parser
 
 

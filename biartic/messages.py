@@ -79,6 +79,30 @@ class ParamInfo(msgspec.Struct, frozen=True, kw_only=True):
     """The value the loop runs with now, where it is slewed towards `value`."""
 
 
+class ReplayInfo(msgspec.Struct, frozen=True, kw_only=True):
+    """Where a replay of a session file stands; only a replay's `Status` carries it.
+
+    Every time is on the recording's own axis, the `t_s` of its telemetry and events.
+    """
+
+    file: str
+    """The session file's name (without its directory)."""
+    position_s: float
+    """The playhead: the `t_s` the replay has reached."""
+    start_t_s: float
+    """`t_s` of the file's first sample."""
+    end_t_s: float
+    """`t_s` of the file's last sample."""
+    duration_s: float
+    """`end_t_s - start_t_s`."""
+    speed: float
+    """Times real time, 0.1 to 10."""
+    playing: bool
+    """False while paused (also at the end of the file)."""
+    markers: list[tuple[float, str]]
+    """The recorded `marker` events as `[t_s, text]`, in order."""
+
+
 class Status(msgspec.Struct, frozen=True, kw_only=True):
     """The server's state, published at least once a second on biartic/<rig>/status."""
 
@@ -106,6 +130,8 @@ class Status(msgspec.Struct, frozen=True, kw_only=True):
     """Operator consoles whose heartbeat is current (within the deadman timeout, or 2 s
     without a deadman)."""
     deadman_timeout_s: float | None
+    replay: ReplayInfo | None = None
+    """Set only by `biartic replay`: this rig is a recording played back, not a live rig."""
 
 
 class Event(msgspec.Struct, frozen=True, kw_only=True):
@@ -122,6 +148,30 @@ class Event(msgspec.Struct, frozen=True, kw_only=True):
     state: str = ""
 
 
+class RecorderStatus(msgspec.Struct, frozen=True, kw_only=True):
+    """The rig's recorder, on biartic/<rig>/recorder/status twice a second."""
+
+    rig: str
+    state: str
+    """waiting (armed, no session open), recording, off (not armed) or error."""
+    armed: bool
+    """Sessions are recorded: each start opens a file (or one file spans the run)."""
+    mode: str
+    """auto (a file from each start to its stop or E-STOP) or continuous (one file)."""
+    directory: str
+    file: str
+    """The file being written, or the last one written; empty before the first."""
+    duration_s: float
+    """Of the session being written (or the last one), in tick time."""
+    size_bytes: int
+    samples: int
+    dropped: int
+    """Ticks missing from the session's telemetry (gaps in seq)."""
+    error: str
+    """Why the last session could not be written; empty when all is well."""
+    notes: str
+
+
 class Reply(msgspec.Struct, frozen=True, kw_only=True):
     """The reply of a command query: ok, or an error that says why."""
 
@@ -129,6 +179,19 @@ class Reply(msgspec.Struct, frozen=True, kw_only=True):
     state: str
     error: str = ""
     seq: int = 0
+
+
+class ReplayReply(msgspec.Struct, frozen=True, kw_only=True):
+    """The reply of a replay's control query: ok or why not, and where the replay stands."""
+
+    ok: bool
+    error: str = ""
+    position_s: float
+    """The playhead after the command (the recording's `t_s`)."""
+    seq: int
+    """The newest tick published (-1 before the first)."""
+    playing: bool
+    speed: float
 
 
 def decode_telemetry(payload: bytes) -> list[TelemetrySample]:

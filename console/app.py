@@ -34,6 +34,8 @@ from console.status_view import details_markdown, events_markdown, status_html, 
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 _SCENE_PERIOD_S = 1.0 / 25.0
+_RECORDER_STALE_S = 2.0
+"""No recorder status for this long: no recorder is running for this rig."""
 _STATUS_PERIOD_S = 0.2
 _ESTOP_RETRY_S = 0.05
 
@@ -189,7 +191,8 @@ class Console:
         if block != self._last_html:
             self.status_block.content = block
             self._last_html = block
-        details = details_markdown(status, self.rig.latest)
+        recorder = self.rig.recorder if self.rig.recorder_age_s() < _RECORDER_STALE_S else None
+        details = details_markdown(status, self.rig.latest, recorder)
         if details != self._last_details:
             self.details.content = details
             self._last_details = details
@@ -197,11 +200,12 @@ class Console:
         if events != self._last_events:
             self.events.content = events
             self._last_events = events
-        if status is not None:
-            with self._lock:
-                controls = list(self.controls.values())
-            for control in controls:
+        with self._lock:
+            controls = list(self.controls.values())
+        for control in controls:
+            if status is not None:
                 control.show_server_values(status)
+            control.show_recorder(recorder)
 
     def stop(self) -> None:
         self._stop.set()

@@ -10,12 +10,13 @@ Dataflow position: the console, between a browser and the rig client.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
 import viser
 
-from biartic.messages import Status
+from biartic.messages import RecorderStatus, Status
 from console.rig_client import RigClient
 
 SLIDERS: tuple[tuple[str, str, float, float, float], ...] = (
@@ -27,6 +28,10 @@ SLIDERS: tuple[tuple[str, str, float, float, float], ...] = (
 server, not the slider, enforces them."""
 MASS = ("user_mass_kg", "User mass [kg]")
 BUTTONS = ("Start", "Stop", "Reset", "Marker")
+
+
+NOTES_QUIET_S = 3.0
+"""The notes follow the recorder again this long after this browser last edited them."""
 
 
 class OperatorControls:
@@ -57,6 +62,12 @@ class OperatorControls:
             for label in BUTTONS:
                 button = gui.add_button(label)
                 button.on_click(self._on_button)
+        with gui.add_folder("Recording", order=11):
+            self.record = gui.add_checkbox("Record", initial_value=False)
+            self.record.on_update(self._on_record)
+            self.notes = gui.add_text("Session notes", initial_value="")
+            self.notes.on_update(self._on_notes)
+        self._notes_edited_s = 0.0
         # E-STOP in a panel of its own: its clicks never share the sliders' throttle
         self.estop_panel = gui.add_panel()
         with self.estop_panel.add_tab("Emergency stop"):
@@ -105,6 +116,30 @@ class OperatorControls:
             self._show_error(reply.error)
         else:
             self._show_error("")
+
+    def _on_record(self, event: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
+        if event.client is None or not self._is_operator(event.client_id):
+            return  # our own echo of the recorder's state, or not an operator
+        wanted = bool(self.record.value)
+        problem = self.rig.recorder_command({"command": "record", "on": wanted})
+        self._show_error(f"Recorder: {problem}" if problem else "")
+
+    def _on_notes(self, event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
+        if event.client is None or not self._is_operator(event.client_id):
+            return
+        self._notes_edited_s = time.monotonic()
+        problem = self.rig.recorder_command({"command": "notes", "text": self.notes.value})
+        self._show_error(f"Recorder: {problem}" if problem else "")
+
+    def show_recorder(self, recorder: RecorderStatus | None) -> None:
+        """The Record toggle and the notes follow the recorder (and other consoles)."""
+        armed = recorder is not None and recorder.armed
+        if self.record.value != armed:
+            self.record.value = armed  # type: ignore[misc]  # (viser's setter)
+        self.record.disabled = recorder is None
+        typing = time.monotonic() - self._notes_edited_s < NOTES_QUIET_S
+        if recorder is not None and not typing and self.notes.value != recorder.notes:
+            self.notes.value = recorder.notes  # type: ignore[misc]
 
     def _send_loop(self) -> None:
         while True:

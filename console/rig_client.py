@@ -20,7 +20,14 @@ import msgspec
 import zenoh
 
 from biartic.bus import RigKeys, zenoh_config
-from biartic.messages import Event, Reply, Status, TelemetrySample, decode_telemetry
+from biartic.messages import (
+    Event,
+    RecorderStatus,
+    Reply,
+    Status,
+    TelemetrySample,
+    decode_telemetry,
+)
 from console.plot_buffer import RollingColumns
 
 _QUERY_TIMEOUT_S = 2.0
@@ -45,6 +52,8 @@ class RigClient:
         self.latest_received_s = 0.0
         """time.monotonic() when the newest telemetry arrived; 0 before the first."""
         self.status: Status | None = None
+        self.recorder: RecorderStatus | None = None
+        self.recorder_received_s = 0.0
         self.events: collections.deque[Event] = collections.deque(maxlen=12)
         self.server_alive = False
         self.window = RollingColumns()
@@ -55,6 +64,7 @@ class RigClient:
             s.declare_subscriber(keys.telemetry_batch, self._on_telemetry),
             s.declare_subscriber(keys.status, self._on_status),
             s.declare_subscriber(keys.events, self._on_event),
+            s.declare_subscriber(keys.recorder_status, self._on_recorder),
             s.liveliness().declare_subscriber(keys.alive, self._on_alive, history=True),
         ]
         self._heartbeat = s.declare_publisher(keys.heartbeat(console_id))
@@ -86,6 +96,33 @@ class RigClient:
             return
         with self._lock:
             self.status = status
+
+    def _on_recorder(self, sample: zenoh.Sample) -> None:
+        try:
+            recorder = msgspec.json.decode(sample.payload.to_bytes(), type=RecorderStatus)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            self.bad_messages += 1
+            return
+        with self._lock:
+            self.recorder = recorder
+            self.recorder_received_s = time.monotonic()
+
+    def recorder_age_s(self) -> float:
+        with self._lock:
+            return time.monotonic() - self.recorder_received_s
+
+    def recorder_command(self, request: dict[str, object]) -> str:
+        """Send one recorder command; the problem, or empty when the recorder took it."""
+        answer = self._query(self.keys.recorder, json.dumps(request).encode())
+        if answer is None:
+            return "no recorder answered (start one with `biartic up --record`)"
+        ok, body = answer
+        if ok:
+            return ""
+        try:
+            return str(json.loads(body).get("error", body))
+        except (ValueError, AttributeError):
+            return body.decode(errors="replace")
 
     def _on_event(self, sample: zenoh.Sample) -> None:
         try:

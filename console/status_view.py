@@ -9,7 +9,7 @@ from __future__ import annotations
 import html
 from dataclasses import dataclass
 
-from biartic.messages import Event, Status, TelemetrySample
+from biartic.messages import Event, RecorderStatus, Status, TelemetrySample
 
 STALE_AFTER_S = 0.5
 """No telemetry for this long: the page says the data is stale."""
@@ -78,8 +78,32 @@ def status_html(view: StatusView) -> str:
     return "".join(parts)
 
 
-def details_markdown(status: Status | None, latest: TelemetrySample | None) -> str:
-    """Gait phase, stride time, loop timing and the loop's set-up."""
+def recorder_line(recorder: RecorderStatus | None) -> str:
+    """The recorder's state: its file, duration, size and dropped ticks, or its error."""
+    if recorder is None:
+        return "**Recorder** not running (`biartic up --record` starts one)"
+    name = recorder.file.rsplit("/", 1)[-1]
+    size_MB = recorder.size_bytes / 1e6
+    counts = (
+        f"{recorder.duration_s:.1f} s · {size_MB:.1f} MB · {recorder.dropped} dropped"
+        if name
+        else ""
+    )
+    if recorder.state == "recording":
+        return f'<span style="color:#c62828">**● Recording**</span> {name} · {counts}'
+    if recorder.state == "error":
+        return f'<span style="color:#c62828">**Recorder error:** {recorder.error}</span>'
+    waiting = "waiting for start" if recorder.armed else "off"
+    last = f" · last: {name} · {counts}" if name else ""
+    return f"**Recorder** {waiting}{last}"
+
+
+def details_markdown(
+    status: Status | None,
+    latest: TelemetrySample | None,
+    recorder: RecorderStatus | None = None,
+) -> str:
+    """Gait phase, stride time, loop timing, the loop's set-up and the recorder."""
     lines = []
     if latest is not None:
         lines.append(
@@ -95,6 +119,8 @@ def details_markdown(status: Status | None, latest: TelemetrySample | None) -> s
             f"**Rig** {status.rig} · server {status.server_version} · "
             f"{status.realtime.get('scheduler', '?')}"
         )
+    if status is not None or recorder is not None:
+        lines.append(recorder_line(recorder))
     return "  \n".join(lines) or "waiting for the server…"
 
 

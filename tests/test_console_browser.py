@@ -97,12 +97,13 @@ def _wait_http(url: str, process: subprocess.Popen[bytes]) -> None:
 
 
 @pytest.fixture(scope="module")
-def bench() -> Iterator[Bench]:
+def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
     port, http_port = free_port(), free_port()
+    sessions = tmp_path_factory.mktemp("sessions")
     endpoint = f"tcp/127.0.0.1:{port}"
     argv = [
         sys.executable, "-m", "biartic", "up", "--rig", "browser", "--port", str(http_port),
-        "--endpoint", endpoint,
+        "--endpoint", endpoint, "--record", "--out", str(sessions),
     ]  # fmt: skip
     process = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     session = zenoh.open(zenoh_config(connect=[endpoint]))
@@ -239,30 +240,48 @@ def test_two_browsers_stay_in_sync(bench: Bench, browser: Browser) -> None:
         second.close()
 
 
-def test_an_observer_without_the_pin_cannot_control(bench: Bench, browser: Browser) -> None:
+def test_the_record_toggle_and_the_recorder_state_show_in_the_page(
+    bench: Bench, browser: Browser
+) -> None:
+    page = _open(browser, bench.url)
+    page.get_by_text("waiting for start").first.wait_for(timeout=20_000)
+    record = page.get_by_role("checkbox", name="Record")
+    assert record.is_checked()
+    bench.command("start")
+    page.get_by_text("Recording").first.wait_for(timeout=20_000)
+    record.click()  # off: the session ends now, the file stays
+    page.get_by_text("Recorder off").first.wait_for(timeout=20_000)
+    assert not record.is_checked()
+    record.click()  # on again while running: a new session starts at once
+    page.get_by_text("Recording").first.wait_for(timeout=20_000)
+    bench.command("stop")
+    page.get_by_text("waiting for start").first.wait_for(timeout=20_000)
+    page.close()
+
+
+@dataclass
+class Observed:
+    """A console on 127.0.0.2 whose operator PIN comes from the rig's config file."""
+
+    url: str
+    host: str
+    port: int
+
+
+@pytest.fixture(scope="module")
+def observed(bench: Bench, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
+    config = tmp_path_factory.mktemp("rig") / "RIG.toml"
+    config.write_text('[rig]\nname = "browser"\n[console]\noperator_pin = "4321"\n')
     http_port = free_port()
     argv = [
-        sys.executable, "-m", "biartic", "console", "--rig", "browser",
+        sys.executable, "-m", "biartic", "console", "--config", str(config),
         "--connect", _endpoint_of(bench), "--host", "127.0.0.2", "--port", str(http_port),
-        "--operator-pin", "4321",
     ]  # fmt: skip
     process = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     try:
         url = f"http://127.0.0.2:{http_port}"
         _wait_http(url, process)
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
-        page.goto(url)
-        page.get_by_text("Operator PIN").first.wait_for(timeout=60_000)
-        assert page.get_by_text("Allocation κ").count() == 0
-        assert page.get_by_role("button", name="E-STOP", exact=True).count() == 0
-        _type_into(page, "Operator PIN", "0000")
-        page.get_by_role("button", name="Unlock controls").click()
-        page.get_by_text("Wrong PIN").first.wait_for(timeout=10_000)
-        assert page.get_by_text("Allocation κ").count() == 0
-        _type_into(page, "Operator PIN", "4321")
-        page.get_by_role("button", name="Unlock controls").click()
-        page.get_by_text("Allocation κ").first.wait_for(timeout=10_000)
-        page.close()
+        yield Observed(url, "127.0.0.2", http_port)
     finally:
         process.send_signal(signal.SIGINT)
         try:
@@ -270,6 +289,109 @@ def test_an_observer_without_the_pin_cannot_control(bench: Bench, browser: Brows
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+
+
+def _unlock(page: Page, pin: str) -> None:
+    _type_into(page, "Operator PIN", pin)
+    page.get_by_role("button", name="Unlock controls").click()
+
+
+def test_an_observer_without_the_pin_cannot_control(observed: Observed, browser: Browser) -> None:
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.goto(observed.url)
+    page.get_by_text("Operator PIN").first.wait_for(timeout=60_000)
+    assert page.get_by_text("Allocation κ").count() == 0
+    assert page.get_by_role("button", name="E-STOP", exact=True).count() == 0
+    _unlock(page, "0000")
+    page.get_by_text("Wrong PIN").first.wait_for(timeout=10_000)
+    assert page.get_by_text("Allocation κ").count() == 0
+    _unlock(page, "4321")  # the PIN of the rig's config file
+    page.get_by_text("Allocation κ").first.wait_for(timeout=10_000)
+    page.close()
+
+
+class _HandMadeClient:
+    """A websocket client of viser written by hand: it sends whatever it likes."""
+
+    def __init__(self, observed: Observed) -> None:
+        import viser  # noqa: PLC0415
+        from websockets.sync.client import connect  # noqa: PLC0415
+        from websockets.typing import Subprotocol  # noqa: PLC0415
+
+        protocol = Subprotocol(f"viser-v{viser.__version__}")
+        self.socket = connect(f"ws://{observed.host}:{observed.port}", subprotocols=[protocol])
+        self.labels: dict[str, str] = {}
+        """label -> uuid of every GUI component the console sent this client."""
+        # viser counts a client as connected at its first camera message, as a page sends
+        self._send({
+            "type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
+            "position": (0.0, -3.0, 1.0), "fov": 1.0, "near": 0.01, "far": 100.0,
+            "image_height": 900, "image_width": 1400, "look_at": (0.0, 0.0, 0.5),
+            "up_direction": (0.0, 0.0, 1.0),
+        })  # fmt: skip
+
+    def read(self, seconds: float) -> bool:
+        """Take what arrives for `seconds`; True (for waiting on it in one expression)."""
+        from bench.viser_frames import decode_frame  # noqa: PLC0415
+
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                frame = self.socket.recv(timeout=left)
+            except TimeoutError:
+                return True
+            if not isinstance(frame, bytes):
+                continue
+            for message in decode_frame(frame).messages:
+                props = message.get("props")
+                if "uuid" in message and isinstance(props, dict) and "label" in props:
+                    self.labels[str(props["label"])] = str(message["uuid"])
+        return True
+
+    def send_value(self, uuid: str, value: object) -> None:
+        self._send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
+
+    def _send(self, message: dict[str, object]) -> None:
+        import msgspec  # noqa: PLC0415
+
+        self.socket.send(msgspec.msgpack.encode(message))
+
+    def close(self) -> None:
+        self.socket.close()
+
+
+def test_a_hand_made_websocket_client_cannot_control_without_the_pin(
+    bench: Bench, observed: Observed, browser: Browser
+) -> None:
+    operator = browser.new_page(viewport={"width": 1400, "height": 900})
+    operator.goto(observed.url)
+    operator.get_by_text("Operator PIN").first.wait_for(timeout=60_000)
+    _unlock(operator, "4321")
+    operator.get_by_text("Allocation κ").first.wait_for(timeout=10_000)
+    label = operator.locator("label", has_text="Allocation κ").first
+    operators_kappa = label.get_attribute("for")
+    assert operators_kappa
+    forged = _HandMadeClient(observed)
+    try:
+        forged.read(5.0)
+        assert "Operator PIN" in forged.labels
+        assert not {"Allocation κ", "Start", "E-STOP", "Record"} & set(forged.labels)
+        # the operator's own slider, by its id, from a client without the PIN
+        forged.send_value(operators_kappa, 0.91)
+        forged.send_value(forged.labels["Unlock controls"], True)  # no PIN typed
+        forged.read(3.0)
+        assert bench.param("kappa") != 0.91
+        assert "Allocation κ" not in forged.labels
+        # the same client with the PIN gets controls, and they work: the path is real
+        forged.send_value(forged.labels["Operator PIN"], "4321")
+        forged.send_value(forged.labels["Unlock controls"], True)
+        _wait(lambda: forged.read(0.5) and "Allocation κ" in forged.labels)
+        forged.send_value(forged.labels["Allocation κ"], 0.91)
+        _wait(lambda: bench.param("kappa") == 0.91)
+    finally:
+        forged.close()
+        operator.close()
+        bench.get(bench.keys.params, {"kappa": 0.3})
 
 
 def _endpoint_of(bench: Bench) -> str:

@@ -1,7 +1,7 @@
 """`biartic up`: everything a lab bench needs, as separate processes, stopped together.
 
 Starts the control server of the simulated rig on the embedded default (Zenoh peer on
-tcp/127.0.0.1:7447, no router) and, as they exist, the operator console and the
+tcp/127.0.0.1:7447, no router), the operator console and, with `--record`, the
 recorder; prints where to look; on Ctrl-C or SIGTERM stops each child with SIGTERM
 (the server brings the rig to zero current first) and waits for it. `--headless`
 leaves the console out. A child that exits on its own stops the others.
@@ -35,6 +35,15 @@ def register(subparsers: Subparsers) -> None:
         default=DEFAULT_ENDPOINT,
         help=f"the bus endpoint (default {DEFAULT_ENDPOINT})",
     )
+    parser.add_argument(
+        "--record", action="store_true", help="also start the recorder (biartic record)"
+    )
+    parser.add_argument(
+        "--out",
+        default="sessions",
+        metavar="DIR",
+        help="the recorder's directory (default sessions/)",
+    )
     parser.set_defaults(run=run)
 
 
@@ -49,6 +58,9 @@ def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     if not args.headless:
         console = [python, "-m", "biartic", "console", "--rig", rig, "--port", str(args.port)]
         plan.append(("console", [*console, "--connect", bus]))
+    if args.record:
+        recorder = [python, "-m", "biartic", "record", "--rig", rig, "--out", args.out]
+        plan.append(("recorder", [*recorder, "--connect", bus]))
     return plan
 
 
@@ -74,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
             f"  telemetry  biartic/{args.rig}/telemetry   status  biartic/{args.rig}/status\n"
             f"  commands   biartic/{args.rig}/command     params  biartic/{args.rig}/params\n"
             f"  console    {'off (--headless)' if args.headless else f'http://127.0.0.1:{args.port}'}\n"
+            f"  recorder   {f'sessions to {args.out}/' if args.record else 'off (--record)'}\n"
             "  Ctrl-C stops everything.",
             file=sys.stderr,
             flush=True,

@@ -1,0 +1,426 @@
+"""The recorder: a bus client of one rig that writes its sessions to MCAP files.
+
+Zenoh callbacks only queue what arrives (telemetry_batch, status, events); one writer
+thread takes it from the queue, decides where sessions begin and end, and writes them
+(recordings/session_writer.py), so no callback ever waits for the disk. A session
+starts at the tick of the `running` state event and ends at the tick of the next
+`idle`, `estop` or `fault` one (the stop's ramp-down is in it); the ticks that arrive
+before the event that opens the session are kept from a two-second pre-roll. With
+`continuous` one file spans the recorder's whole run instead.
+
+The recorder answers biartic/<rig>/recorder (record on or off, the operator's notes)
+and publishes `RecorderStatus` on biartic/<rig>/recorder/status twice a second. A write
+that fails (disk full, a directory that cannot be written) ends the session with the
+file kept as far as it got, and the status says why; the next session tries again, and
+the rig, another process, never notices.
+Dataflow position: beside the rig on the bus, between its streams and the disk.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import msgspec
+import zenoh
+
+from biartic.bus import SERVER_VERSION, RigKeys, zenoh_config
+from biartic.messages import (
+    Event,
+    ParamInfo,
+    RecorderStatus,
+    Status,
+    TelemetrySample,
+    decode_telemetry,
+)
+from recordings.format import FILE_SUFFIX, ParamSet
+from recordings.session_writer import SessionWriter
+
+PREROLL_TICKS = 2000
+STATUS_PERIOD_S = 0.5
+QUERY_TIMEOUT_S = 2.0
+NOTES_MAX_CHARS = 10_000
+_ENDS = ("idle", "estop", "fault")
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderOptions:
+    rig: str
+    directory: Path
+    connect: tuple[str, ...]
+    continuous: bool = False
+    armed: bool = True
+
+
+@dataclass(slots=True)
+class _Open:
+    writer: SessionWriter
+    start_seq: int
+    end_seq: int | None = None
+    """Set when the session's end event arrived; the ticks up to it are still written."""
+
+
+@dataclass(slots=True)
+class _Controls:
+    """What the recorder's queryable changes, read by the writer thread."""
+
+    armed: bool
+    notes: str = ""
+    notes_changed: bool = False
+    open_now: bool = False
+    close_now: bool = False
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+class Recorder:
+    """`run()` until `stop()`; then `close()`."""
+
+    def __init__(self, options: RecorderOptions) -> None:
+        self.options = options
+        self.keys = RigKeys(options.rig)
+        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._controls = _Controls(armed=options.armed)
+        self._stop = threading.Event()
+        self._preroll: collections.deque[TelemetrySample] = collections.deque(maxlen=PREROLL_TICKS)
+        self._open: _Open | None = None
+        self._state = "idle"
+        """The rig's state as the events and statuses said."""
+        self._last_seq = -1
+        self._server_version = ""
+        self._error = ""
+        self._failed_this_run = False
+        """A session of this run failed: wait for the next start (or Record) to try again."""
+        self._last_file = ""
+        self._last_duration_s = 0.0
+        self._last_size = 0
+        self._last_samples = 0
+        self._last_dropped = 0
+        # a listener of its own (any free port on loopback) lets the rig's other peers, the
+        # consoles, connect to it through gossip: a peer does not route for others
+        self._session = zenoh.open(
+            zenoh_config(listen=["tcp/127.0.0.1:0"], connect=list(options.connect))
+        )
+        keys, s = self.keys, self._session
+        self._subscribers = [
+            s.declare_subscriber(keys.telemetry_batch, self._queued("telemetry")),
+            s.declare_subscriber(keys.status, self._queued("status")),
+            s.declare_subscriber(keys.events, self._queued("event")),
+        ]
+        self._queryable = s.declare_queryable(keys.recorder, self._on_query)
+        self._status = s.declare_publisher(keys.recorder_status)
+
+    def _queued(self, kind: str) -> Callable[[zenoh.Sample], None]:
+        put = self._queue.put
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            put((kind, sample.payload.to_bytes()))
+
+        return on_sample
+
+    # the writer thread ------------------------------------------------------------------
+
+    def run(self) -> None:
+        next_status = 0.0
+        while not self._stop.is_set():
+            try:
+                kind, payload = self._queue.get(timeout=0.1)
+                self._take(kind, payload)
+            except queue.Empty:
+                pass
+            self._apply_controls()
+            now = time.monotonic()
+            if now >= next_status:
+                next_status = now + STATUS_PERIOD_S
+                self._publish_status()
+        self._close("recorder stopped")
+        self._publish_status()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.undeclare()  # type: ignore[no-untyped-call]
+        self._queryable.undeclare()  # type: ignore[no-untyped-call]
+        self._status.undeclare()  # type: ignore[no-untyped-call]
+        self._session.close()  # type: ignore[no-untyped-call]
+
+    def _take(self, kind: str, payload: bytes) -> None:
+        try:
+            if kind == "telemetry":
+                self._on_telemetry(payload)
+            elif kind == "status":
+                self._on_status(msgspec.json.decode(payload, type=Status))
+            else:
+                self._on_event(msgspec.json.decode(payload, type=Event))
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return  # not ours to record: the bus contract was broken upstream
+        except OSError as error:
+            self._fail(error)
+
+    def _on_telemetry(self, payload: bytes) -> None:
+        samples = decode_telemetry(payload)
+        if not samples:
+            return
+        self._preroll.extend(samples)
+        self._last_seq = samples[-1].seq
+        if self._open is None and self._controls.armed and self.options.continuous:
+            self._start(samples[0].seq, "continuous")
+        session = self._open
+        if session is None:
+            return
+        end = session.end_seq
+        wanted = [
+            s for s in samples if s.seq >= session.start_seq and (end is None or s.seq <= end)
+        ]
+        if wanted:
+            session.writer.add_samples(wanted)
+        if end is not None and samples[-1].seq >= end:
+            self._close("stopped" if self._state == "idle" else self._state)
+
+    def _on_status(self, status: Status) -> None:
+        self._server_version = status.server_version
+        self._state = status.state
+        if self._open is not None:
+            self._open.writer.add_status(status)
+        elif (
+            status.state == "running"
+            and self._controls.armed
+            and not self.options.continuous
+            and not self._failed_this_run
+        ):
+            self._start(self._last_seq + 1, "auto")  # the recorder came up mid-run
+
+    def _on_event(self, event: Event) -> None:
+        if event.kind == "state":
+            self._state = event.state
+            if event.state == "running":
+                self._failed_this_run = False  # a new start: try again
+        session = self._open
+        if session is not None:
+            session.writer.add_event(event)
+            if event.kind == "param":
+                self._record_params(session.writer, event.seq)
+            if event.kind == "state" and event.state in _ENDS and not self.options.continuous:
+                session.end_seq = event.seq
+                if self._last_seq >= event.seq:
+                    self._close(event.state if event.state != "idle" else "stopped")
+        elif (
+            event.kind == "state"
+            and event.state == "running"
+            and self._controls.armed
+            and not self.options.continuous
+        ):
+            self._start(event.seq, "auto")
+
+    # sessions ---------------------------------------------------------------------------
+
+    def _start(self, start_seq: int, mode: str) -> None:
+        params = self._params()
+        design = self._query_json(self.keys.design)
+        directory = self.options.directory
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            path = _new_path(directory, self.options.rig)
+            values = {name: info.value for name, info in params.items()}
+            toe_off = design.get("toe_off_phase") if design else None
+            writer = SessionWriter(
+                path,
+                self.options.rig,
+                software_version=SERVER_VERSION,
+                server_version=self._server_version,
+                mode=mode,
+                start_params=values,
+                user_mass_kg=values.get("user_mass_kg", float("nan")),
+                design=design,
+                toe_off_phase=float(toe_off) if isinstance(toe_off, int | float) else None,
+            )
+        except OSError as error:
+            self._error = f"cannot write a session in {directory}: {_why(error)}"
+            self._failed_this_run = True
+            return
+        self._error = ""
+        self._open = _Open(writer, start_seq)
+        self._last_file = str(path)
+        if params:
+            writer.add_params(ParamSet(seq=start_seq, params=params))
+        with self._controls.lock:
+            notes = self._controls.notes
+        if notes:
+            writer.set_notes(notes)
+        earlier = [s for s in self._preroll if s.seq >= start_seq]
+        if earlier:
+            writer.add_samples(earlier)
+
+    def _close(self, ended: str) -> None:
+        session = self._open
+        if session is None:
+            return
+        self._open = None
+        writer = session.writer
+        try:
+            with self._controls.lock:
+                notes = self._controls.notes
+            writer.close(ended, notes)
+        except OSError as error:
+            writer.abandon()
+            self._error = f"{writer.path}: {_why(error)}; kept up to its last second"
+        self._remember(writer)
+
+    def _fail(self, error: OSError) -> None:
+        session = self._open
+        if session is None:
+            self._error = _why(error)
+            return
+        self._open = None
+        self._failed_this_run = True
+        session.writer.abandon()
+        self._remember(session.writer)
+        self._error = (
+            f"{session.writer.path}: {_why(error)}; the session ends here and the file keeps "
+            "what was written up to its last second (biartic recover)"
+        )
+
+    def _remember(self, writer: SessionWriter) -> None:
+        self._last_file = str(writer.path)
+        self._last_duration_s = writer.duration_s
+        self._last_size = writer.bytes_written
+        self._last_samples = writer.samples
+        self._last_dropped = writer.missing
+
+    def _record_params(self, writer: SessionWriter, seq: int) -> None:
+        params = self._params()
+        if params:
+            writer.add_params(ParamSet(seq=seq, params=params))
+
+    def _apply_controls(self) -> None:
+        c = self._controls
+        with c.lock:
+            open_now, close_now, notes_changed = c.open_now, c.close_now, c.notes_changed
+            c.open_now = c.close_now = c.notes_changed = False
+            notes = c.notes
+        try:
+            if close_now:
+                self._close("recording switched off")
+            if open_now and self._open is None:
+                mode = "continuous" if self.options.continuous else "manual"
+                self._start(self._last_seq + 1, mode)
+            if notes_changed and self._open is not None:
+                self._open.writer.set_notes(notes)
+        except OSError as error:
+            self._fail(error)
+
+    # the bus ----------------------------------------------------------------------------
+
+    def _params(self) -> dict[str, ParamInfo]:
+        reply = self._query_json(self.keys.params)
+        if reply is None:
+            return {}
+        try:
+            return msgspec.convert(reply, dict[str, ParamInfo])
+        except msgspec.ValidationError:
+            return {}
+
+    def _query_json(self, key: str) -> dict[str, object] | None:
+        try:
+            for reply in self._session.get(key, timeout=QUERY_TIMEOUT_S):
+                if reply.ok is None:
+                    return None
+                value = json.loads(reply.ok.payload.to_bytes())
+                return value if isinstance(value, dict) else None
+        except (zenoh.ZError, ValueError):
+            return None
+        return None
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        problem = self._command(payload) if payload else ""
+        if problem:
+            query.reply_err(json.dumps({"error": problem}).encode())
+        else:
+            query.reply(self.keys.recorder, msgspec.json.encode(self.status()))
+
+    def _command(self, payload: bytes) -> str:
+        """Apply one recorder command; the problem with it, or empty if it was taken."""
+        try:
+            request = json.loads(payload)
+        except ValueError as error:
+            return f"not JSON: {error}"
+        if not isinstance(request, dict):
+            return "a recorder command is a JSON object"
+        name = request.get("command")
+        if name == "record":
+            return self._record_command(request.get("on"))
+        if name == "notes":
+            return self._notes_command(request.get("text"))
+        return f"unknown recorder command {name!r} (known: record, notes)"
+
+    def _record_command(self, on: object) -> str:
+        if not isinstance(on, bool):
+            return "record: `on` must be true or false"
+        c = self._controls
+        self._failed_this_run = False
+        with c.lock:
+            c.armed = on
+            if on and (self.options.continuous or self._state in ("running", "stopping")):
+                c.open_now = True
+            c.close_now = not on
+        return ""
+
+    def _notes_command(self, text: object) -> str:
+        if not isinstance(text, str) or len(text) > NOTES_MAX_CHARS:
+            return f"notes: `text` must be a string of at most {NOTES_MAX_CHARS} characters"
+        c = self._controls
+        with c.lock:
+            c.notes, c.notes_changed = text, True
+        return ""
+
+    def status(self) -> RecorderStatus:
+        session = self._open
+        writer = session.writer if session is not None else None
+        armed = self._controls.armed
+        state = "recording" if writer else "error" if self._error else "waiting" if armed else "off"
+        with self._controls.lock:
+            notes = self._controls.notes
+        return RecorderStatus(
+            rig=self.options.rig,
+            state=state,
+            armed=armed,
+            mode="continuous" if self.options.continuous else "auto",
+            directory=str(self.options.directory),
+            file=str(writer.path) if writer else self._last_file,
+            duration_s=writer.duration_s if writer else self._last_duration_s,
+            size_bytes=writer.bytes_written if writer else self._last_size,
+            samples=writer.samples if writer else self._last_samples,
+            dropped=writer.missing if writer else self._last_dropped,
+            error=self._error,
+            notes=notes,
+        )
+
+    def _publish_status(self) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self._status.put(msgspec.json.encode(self.status()))
+
+
+def _new_path(directory: Path, rig: str) -> Path:
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    path = directory / f"{rig}_{stamp}{FILE_SUFFIX}"
+    n = 2
+    while path.exists():
+        path = directory / f"{rig}_{stamp}_{n}{FILE_SUFFIX}"
+        n += 1
+    return path
+
+
+def _why(error: OSError) -> str:
+    if error.errno == 28:
+        return "disk full (no space left on device)"
+    return error.strerror or str(error)

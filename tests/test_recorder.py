@@ -1,0 +1,245 @@
+"""The recorder as a real process against a real server: sessions to MCAP, every tick.
+
+`biartic up --record` records a 20 s session: every seq once, every channel with its
+JSON schema, the metadata and the design, readable with the `mcap` library, and the
+same values the bus carried. A recorder killed with SIGKILL leaves a file that reads up
+to its last second and that `biartic recover` makes whole; a full disk or a directory
+that cannot be written is an error in the recorder's status while the rig runs on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from biartic.bus import RigKeys, zenoh_config
+from recordings.format import CHANNELS, DESIGN_ATTACHMENT, SESSION_METADATA
+from recordings.session_reader import read_session
+from tests.bus_helpers import Collector, ServerClient, free_port, running_server
+
+pytestmark = pytest.mark.slow
+
+SESSION_S = 20.0
+
+
+def _seqs(samples: list[dict[str, object]]) -> list[int]:
+    return [int(str(s["seq"])) for s in samples]
+
+
+def _recorder_status(collector: Collector) -> dict[str, object] | None:
+    statuses = collector.snapshot()
+    return statuses[-1] if statuses else None
+
+
+def _wait(predicate: object, timeout_s: float = 30.0) -> None:
+    assert callable(predicate)
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not reached in time")
+        time.sleep(0.05)
+
+
+def _stop(process: subprocess.Popen[bytes]) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(20.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def test_up_record_writes_a_session_with_every_tick(tmp_path: Path) -> None:
+    port, rig = free_port(), "recup"
+    endpoint = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "sessions"
+    argv = [
+        sys.executable, "-m", "biartic", "up", "--headless", "--record", "--rig", rig,
+        "--endpoint", endpoint, "--out", str(out),
+    ]  # fmt: skip
+    up = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    keys = RigKeys(rig)
+    telemetry, recorder = Collector(), Collector()
+    subscribers = [
+        session.declare_subscriber(keys.telemetry, telemetry.add_json),
+        session.declare_subscriber(keys.recorder_status, recorder.add_json),
+    ]
+    client = ServerClient(up, session, keys)
+    try:
+        _wait(lambda: len(telemetry.snapshot()) > 0 and _recorder_status(recorder), 90.0)
+        client.command("start")
+        started = len(telemetry.snapshot())
+        _wait(lambda: len(telemetry.snapshot()) - started > SESSION_S * 1000, 60.0)
+        client.command("marker", text="halfway there")
+        client.command("stop")
+        _wait(lambda: client.command("marker")["state"] == "idle")
+        _wait(lambda: (_recorder_status(recorder) or {}).get("state") == "waiting")
+        status = _recorder_status(recorder)
+        assert status is not None
+        path = Path(str(status["file"]))
+        assert path.parent == out
+        assert status["dropped"] == 0
+    finally:
+        for subscriber in subscribers:
+            subscriber.undeclare()  # type: ignore[no-untyped-call]
+        _stop(up)
+        session.close()  # type: ignore[no-untyped-call]
+
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = {channel.topic: channel for channel in summary.channels.values()}
+        assert set(topics) == {f"biartic/{rig}/{leaf}" for leaf in CHANNELS}
+        for channel in topics.values():
+            schema = summary.schemas[channel.schema_id]
+            assert schema.encoding == "jsonschema"
+            assert json.loads(schema.data)["$ref"].startswith("#/$defs/")
+            assert channel.message_encoding == "json"
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert metadata[SESSION_METADATA]["rig"] == rig
+        assert json.loads(metadata[SESSION_METADATA]["start_params"])["kappa"] == 0.3
+        assert [a.name for a in reader.iter_attachments()] == [DESIGN_ATTACHMENT]
+
+    recorded = read_session(path)
+    assert recorded.complete
+    seqs = [s.seq for s in recorded.samples]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # every seq once, in order
+    assert len(seqs) > SESSION_S * 1000
+    live = {int(str(s["seq"])): s for s in telemetry.snapshot()}
+    for sample in recorded.samples[:: len(seqs) // 50]:
+        assert live[sample.seq]["ankle_torque_Nm"] == sample.ankle_torque_Nm
+    assert recorded.events[0].state == "running"
+    assert any(e.kind == "marker" and e.detail == "halfway there" for e in recorded.events)
+    assert recorded.metadata["biartic.result"]["gaps"] == "0"
+    assert recorded.design is not None
+    assert "ankle" in recorded.design
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[ServerClient]:
+    with running_server("rectest") as client:
+        client.command("start")
+        yield client
+
+
+def _recorder(server: ServerClient, out: Path) -> subprocess.Popen[bytes]:
+    argv = server.process.args
+    assert isinstance(argv, list)
+    endpoint = str(argv[argv.index("--listen") + 1])
+    return subprocess.Popen(
+        [sys.executable, "-m", "biartic", "record", "--rig", "rectest", "--out", str(out),
+         "--connect", endpoint],
+        env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+    )  # fmt: skip
+
+
+def _watch_recorder(server: ServerClient) -> tuple[Collector, zenoh.Subscriber[None]]:
+    collector = Collector()
+    subscriber = server.session.declare_subscriber(server.keys.recorder_status, collector.add_json)
+    return collector, subscriber
+
+
+def test_a_recorder_killed_mid_session_leaves_a_file_that_recovers(
+    server: ServerClient, tmp_path: Path
+) -> None:
+    statuses, subscriber = _watch_recorder(server)
+    recorder = _recorder(server, tmp_path)
+    try:
+        # the recorder comes up while the rig runs: its session starts at once
+        _wait(lambda: float(str((_recorder_status(statuses) or {}).get("duration_s", 0))) > 4.0)
+        written_s = float(str((_recorder_status(statuses) or {})["duration_s"]))
+        recorder.send_signal(signal.SIGKILL)
+        recorder.wait()
+    finally:
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
+        _stop(recorder)
+    (path,) = tmp_path.glob("*.mcap")
+    cut = read_session(path)
+    assert not cut.complete
+    assert cut.problem
+    seqs = [s.seq for s in cut.samples]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    # at most the last second is lost, and the status it had published was up to 0.5 s old
+    assert cut.samples[-1].t_s - cut.samples[0].t_s >= written_s - 1.0 - 0.5
+    done = subprocess.run(
+        [sys.executable, "-m", "biartic", "recover", str(path)], capture_output=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    whole = read_session(path.with_name(f"{path.stem}.recovered.mcap"))
+    assert whole.complete
+    assert [s.seq for s in whole.samples] == seqs
+    assert whole.metadata["biartic.result"]["ended"].startswith("recovered from")
+
+
+def _rig_runs_on(server: ServerClient) -> None:
+    state = server.command("marker")
+    assert state["state"] == "running"
+    before = int(str(state["seq"]))
+    _wait(lambda: int(str(server.command("marker")["seq"])) > before + 500)
+
+
+def test_a_directory_that_cannot_be_written_is_an_error_the_rig_runs_on(
+    server: ServerClient, tmp_path: Path
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    statuses, subscriber = _watch_recorder(server)
+    recorder = _recorder(server, blocker / "sessions")
+    try:
+        _wait(lambda: (_recorder_status(statuses) or {}).get("state") == "error")
+        error = str((_recorder_status(statuses) or {})["error"])
+        assert "cannot write a session in" in error
+        assert str(blocker / "sessions") in error
+        _rig_runs_on(server)
+        assert recorder.poll() is None
+    finally:
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
+        _stop(recorder)
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    mount_point = tmp_path / "small"
+    mount_point.mkdir()
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount_point)],
+        capture_output=True,
+        check=False,
+    )
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {done.stderr.decode().strip()}")
+    try:
+        yield mount_point
+    finally:
+        subprocess.run(["umount", str(mount_point)], check=False)
+
+
+def test_a_full_disk_is_an_error_the_rig_runs_on(server: ServerClient, small_disk: Path) -> None:
+    statuses, subscriber = _watch_recorder(server)
+    recorder = _recorder(server, small_disk)
+    try:
+        _wait(lambda: (_recorder_status(statuses) or {}).get("state") == "error", 60.0)
+        error = str((_recorder_status(statuses) or {})["error"])
+        assert "disk full" in error
+        _rig_runs_on(server)
+        assert recorder.poll() is None
+    finally:
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
+        _stop(recorder)
+    (path,) = small_disk.glob("*.mcap")
+    kept = read_session(path)  # what fitted reads back, tick by tick
+    seqs = [s.seq for s in kept.samples]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
