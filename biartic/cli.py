@@ -9,45 +9,37 @@ status 2 and one line naming the argument; the subparsers share the parser class
 from __future__ import annotations
 
 import argparse
+import importlib
+import sys
 from collections.abc import Callable
 
-from biartic.commands import (
-    console,
-    design,
-    record,
-    recover,
-    replay,
-    report,
-    server,
-    simulate,
-    up,
-)
 from biartic.commands.arguments import OneLineErrorParser
 
 Command = Callable[[argparse.Namespace], int]
 
+COMMANDS = (
+    "design", "simulate", "report", "server", "console", "up", "record", "recover", "replay",
+)  # fmt: skip
+"""Each lives in biartic.commands.<name> and has `register(subparsers)`."""
 
-def build_parser() -> argparse.ArgumentParser:
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Every command's parser, or only the one named: a command imports only what it
+    uses (the controller design alone takes seconds to import)."""
     parser = OneLineErrorParser(
         prog="biartic",
         description="Lab software for a biarticular transtibial prosthesis.",
     )
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
-    design.register(subparsers)
-    simulate.register(subparsers)
-    report.register(subparsers)
-    server.register(subparsers)
-    console.register(subparsers)
-    up.register(subparsers)
-    replay.register(subparsers)
-    record.register(subparsers)
-    recover.register(subparsers)
+    for name in COMMANDS if only not in COMMANDS else (only,):
+        importlib.import_module(f"biartic.commands.{name}").register(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; argv defaults to sys.argv[1:]. Returns the exit status."""
-    parser = build_parser()
+    given = sys.argv[1:] if argv is None else argv
+    parser = build_parser(given[0] if given else None)
     try:
         args = parser.parse_args(argv)
         command: Command = args.run

@@ -1,8 +1,9 @@
 """The recorder as a real process against a real server: sessions to MCAP, every tick.
 
 `biartic up --record` records a 20 s session: every seq once, every channel with its
-JSON schema, the metadata and the design, readable with the `mcap` library, and the
-same values the bus carried. A recorder killed with SIGKILL leaves a file that reads up
+JSON schema, the metadata and the design, readable with the `mcap` library, the same
+values the bus carried, and `biartic report` of it gives the stride metrics of exactly
+those values. A recorder killed with SIGKILL leaves a file that reads up
 to its last second and that `biartic recover` makes whole; a full disk or a directory
 that cannot be written is an error in the recorder's status while the rig runs on.
 """
@@ -18,11 +19,14 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import msgspec
 import pytest
 import zenoh
 from mcap.reader import make_reader
 
 from biartic.bus import RigKeys, zenoh_config
+from biartic.messages import TelemetrySample
+from biartic.metrics import columns_from_samples, stride_metrics
 from recordings.format import CHANNELS, DESIGN_ATTACHMENT, SESSION_METADATA
 from recordings.session_reader import read_session
 from tests.bus_helpers import Collector, ServerClient, free_port, running_server
@@ -126,6 +130,21 @@ def test_up_record_writes_a_session_with_every_tick(tmp_path: Path) -> None:
     assert recorded.metadata["biartic.result"]["gaps"] == "0"
     assert recorded.design is not None
     assert "ankle" in recorded.design
+
+    # the report of the file: the metrics of what the bus carried in the same ticks
+    out = tmp_path / "report"
+    done = subprocess.run(
+        [sys.executable, "-m", "biartic", "report", str(path), "--out", str(out)],
+        capture_output=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    reported = json.loads((out / "metrics.json").read_text())["summary"]
+    same_ticks = [msgspec.convert(live[seq], TelemetrySample) for seq in seqs]
+    toe_off = float(recorded.metadata[SESSION_METADATA]["toe_off_phase"])
+    expected = stride_metrics(columns_from_samples(same_ticks), None, toe_off_phase=toe_off)
+    assert expected.summary.strides >= 10
+    assert reported == msgspec.to_builtins(expected.summary)
 
 
 @pytest.fixture(scope="module")
