@@ -3,8 +3,9 @@
     python -m bench [--quick] [--loop-duration SECONDS]
 
 The real-time runs (bench/realtime_loops.py) take 5 minutes each, three of them, then the
-operator console's cost (bench/console_cost.py), about two minutes; `--quick` or
-BENCH_QUICK=1 shortens each real-time run to 20 s and the console's window to 10 s for a
+operator console's cost (bench/console_cost.py), about two minutes, then a 10-minute
+recorded session (bench/recorder_cost.py); `--quick` or BENCH_QUICK=1 shortens each
+real-time run to 20 s, the console's window to 10 s and the session to 30 s for a
 developer trying the bench.
 """
 
@@ -17,7 +18,16 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from bench import allocation, console_cost, control_tick, design, realtime_loops, simulation
+from bench import (
+    allocation,
+    console_cost,
+    control_tick,
+    design,
+    realtime_loops,
+    recorder_cost,
+    simulation,
+)
+from bench.recorder_cost import recorder_lines
 from bench.report import Results, machine, markdown
 from bench.report_console import console_lines
 from server.stack import ControllerKind
@@ -82,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         simulations.append(simulation.measure(kind))
     loops = realtime_loops.measure(loop_duration_s, say=_say)
     console = console_cost.measure(quick, say=_say)
+    recorder = recorder_cost.measure(quick, say=_say)
     results = Results(
         started=started,
         elapsed_s=time.perf_counter() - start_s,
@@ -95,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
         realtime_loops=loops,
     )
     # section 4 follows report.markdown's sections, rendered apart (bench/report_console.py)
-    text = markdown(results) + "\n" + "\n".join(console_lines(console)) + "\n"
+    sections = [*console_lines(console), "", *recorder_lines(recorder)]
+    text = markdown(results) + "\n" + "\n".join(sections) + "\n"
     OUTPUT.write_text(text, encoding="utf-8")
     _say(f"wrote {OUTPUT.relative_to(ROOT)} in {results.elapsed_s:.0f} s")
     return 0

@@ -197,3 +197,17 @@ def test_overruns_are_set_beside_the_machines_own_floor() -> None:
     assert "overran 37 times" in beside
     rows = realtime_lines(dataclasses.replace(late, machine_floors=floors))
     assert sum(line.startswith("| machine floor") for line in rows) == 2
+
+
+def test_the_recorder_target_needs_ten_minutes_and_every_tick() -> None:
+    from bench.recorder_cost import RecorderCost, recorder_lines  # noqa: PLC0415
+
+    ten = RecorderCost(
+        session_s=600.2, cpu_percent=5.0, file_bytes=123_000_000, bytes_per_minute=12.3e6,
+        samples=600_201, expected_samples=600_201, missing_ticks=0, complete=True,
+    )  # fmt: skip
+    assert "**met**" in recorder_lines(ten)[-1]
+    short = dataclasses.replace(ten, samples=600_200)
+    assert "**not met**" in recorder_lines(short)[-1]
+    quick = dataclasses.replace(ten, session_s=30.0)
+    assert "**not tested**" in recorder_lines(quick)[-1]
