@@ -95,6 +95,7 @@ class ControlServer:
         self.state = "idle"
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None
+        self._alive: zenoh.LivelinessToken | None = None
         self.realtime: dict[str, str] = {}
         self.design: dict[str, object] = {}
         """The loop's controller design, as it reported it when ready."""
@@ -222,7 +223,7 @@ class ControlServer:
             if time.monotonic() >= next_status:
                 status.put(msgspec.json.encode(self.status()))
                 next_status += _STATUS_PERIOD_S
-        alive.undeclare()  # type: ignore[no-untyped-call]
+        self._alive = alive  # withdrawn last, after the final telemetry (`_shutdown`)
         params.undeclare()  # type: ignore[no-untyped-call]
         command.undeclare()  # type: ignore[no-untyped-call]
         design.undeclare()  # type: ignore[no-untyped-call]
@@ -244,6 +245,9 @@ class ControlServer:
         self._stop.set()
         for thread in self._threads:  # the telemetry pump ends when the loop's pipe closes
             thread.join(0.5)
+        if self._alive is not None:  # no telemetry follows: clients may call the rig gone
+            self._alive.undeclare()  # type: ignore[no-untyped-call]
+            self._alive = None
         if self._session is not None:
             self._session.close()  # type: ignore[no-untyped-call]
         self._ring.close()
