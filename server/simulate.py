@@ -30,8 +30,7 @@ from biartic.metrics import (
 from drivers.sim.rig import SimRigConfig, SimulatedRig
 from drivers.sim.wearer_params import WearerParams
 from server.clock import SimulatedClock
-from server.control.pid import PidTorqueController
-from server.control.sea_controller import SeaTorqueController
+from server.control.design_summary import design_dict
 from server.normative import (
     AnkleReferenceCurves,
     GaitCurves,
@@ -45,7 +44,6 @@ from server.stack import (
     ControllerOptions,
     ControlParams,
     ControlStack,
-    TorqueController,
 )
 
 SIMULATION_RANGES: dict[str, tuple[float, float, str]] = {
@@ -231,8 +229,8 @@ def run_simulation(
         realtime_factor=clock.ticks * clock.period_s / wall_time_s,
         reference_source=walk.reference.source,
         designs={
-            "ankle": _design_dict(walk.stack.ankle_controller),
-            "bowden": _design_dict(walk.stack.bowden_controller),
+            "ankle": design_dict(walk.stack.ankle_controller),
+            "bowden": design_dict(walk.stack.bowden_controller),
         },
         toe_off_phase=toe_off,
     )
@@ -249,11 +247,3 @@ def _truth_columns(rows: list[tuple[float, bool, int]]) -> TruthColumns:
         stance=stance.astype(np.bool_),
         heel_strike_ticks=(np.flatnonzero(np.diff(strides) > 0) + 1).astype(np.int64),
     )
-
-
-def _design_dict(controller: TorqueController) -> dict[str, object]:
-    if isinstance(controller, SeaTorqueController):
-        return controller.design.to_dict()
-    if isinstance(controller, PidTorqueController):
-        return dataclasses.asdict(controller.gains)
-    return {}
