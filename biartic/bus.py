@@ -102,6 +102,11 @@ TELEMETRY_BATCH_TICKS = 10
 """Consecutive ticks in one `telemetry_batch` message (10 ms at 1 kHz): displays and
 recorders take a hundred messages a second instead of a thousand."""
 
+ANY_LOOPBACK_PORT = "tcp/127.0.0.1:0"
+"""The listener of a client that other clients must reach (the recorder, a replay): Zenoh
+peers do not pass on each other's traffic, so a console connected to the server reaches
+them only by connecting to them, at the address gossip tells it."""
+
 ALL_SERVERS = "biartic/*/alive"
 """Liveliness key expression that matches every rig's server."""
 

@@ -1,10 +1,15 @@
-"""The operator console: a viser web app that is a Zenoh client of one rig's server.
+"""The operator console: a viser web app that is a Zenoh client of one rig at a time.
 
 Everyone who opens the page sees the same leg, plots, status and events (the global
 GUI). Operators also get the controls, built per browser: every browser on the
 default 127.0.0.1 binding, and on any other interface only a browser that entered the
 operator PIN. A browser without controls has nothing to send, and every control
 callback checks its client anyway, so a hand-made websocket client gets nowhere.
+
+The console is one view: an operator's "Rig" dropdown (console/rig_list.py) re-targets
+it, for every browser, at another rig whose liveliness token is on the bus, a live
+server's or a replay's. A replay (`Status.replay` set) gets the "Replay" folder
+(console/replay_panel.py) instead of the live rig's buttons.
 
 E-STOP never waits behind a slider: viser sends a panel's GUI input through one 50 ms
 throttle that keeps only the latest message, so the E-STOP button lives in a panel of
@@ -24,12 +29,14 @@ from dataclasses import dataclass, field
 
 import viser
 
-from biartic.bus import DEFAULT_ENDPOINT, DEFAULT_RIG
-from biartic.messages import Status
+from biartic.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+from biartic.messages import RecorderStatus, Status
 from console.leg_scene import LegScene, side_view
 from console.operator_controls import OperatorControls
 from console.plots import Plots
+from console.replay_panel import ReplayPanel
 from console.rig_client import RigClient
+from console.rig_list import LiveRigs, RigPicker, rig_choices
 from console.status_view import details_markdown, events_markdown, status_html, status_view
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
@@ -38,6 +45,8 @@ _RECORDER_STALE_S = 2.0
 """No recorder status for this long: no recorder is running for this rig."""
 _STATUS_PERIOD_S = 0.2
 _ESTOP_RETRY_S = 0.05
+_NO_SWITCH_STATES = frozenset({"running", "stopping"})
+"""A live rig in these states keeps the console: stop it before looking elsewhere."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,10 +64,20 @@ class ConsoleOptions:
         return self.host in LOOPBACK_HOSTS
 
 
+@dataclass(frozen=True, slots=True)
+class Operator:
+    """What one operator's browser got: the controls, the replay folder, the rig picker."""
+
+    controls: OperatorControls
+    replay: ReplayPanel
+    picker: RigPicker
+
+
 class Console:
     def __init__(self, options: ConsoleOptions) -> None:
         self.options = options
-        self.rig = RigClient(options.rig, options.connect, options.console_id)
+        self.rig = RigClient(options.rig, options.connect, options.console_id, options.window_s)
+        self.live_rigs = LiveRigs(self.rig.session)
         self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False)
         gui = self.server.gui
         gui.configure_theme(show_share_button=False, control_width="large")
@@ -74,14 +93,16 @@ class Console:
         self.plots_panel.dock_left()
         self.plots_panel.set_width(560)
         self.leg = LegScene(self.server.scene)
-        self.controls: dict[int, OperatorControls] = {}
+        self.operators: dict[int, Operator] = {}
         self._lock = threading.Lock()
+        self._switch_lock = threading.Lock()
         self.estop_requested = False
         self._estop_wake = threading.Event()
         self._stop = threading.Event()
         self._last_html = ""
         self._last_details = ""
         self._last_events = ""
+        self._next_status_s = 0.0
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
@@ -121,20 +142,49 @@ class Console:
                 client.add_notification("Wrong PIN", "The controls stay locked.", color="red")
 
     def _grant(self, client: viser.ClientHandle) -> None:
-        controls = OperatorControls(client, self.rig, self._request_estop, self.is_operator)
+        operator = Operator(
+            OperatorControls(client, self.rig, self._request_estop, self.is_operator),
+            ReplayPanel(client, self.rig, self.is_operator),
+            RigPicker(client, self.rig.rig, self.switch_rig, self.is_operator),
+        )
         with self._lock:
-            self.controls[client.client_id] = controls
-        status = self.rig.status
-        if status is not None:
-            controls.show_server_values(status)
+            self.operators[client.client_id] = operator
+        self._show_operator(operator, self.rig.status, self._recorder())
 
     def is_operator(self, client_id: int | None) -> bool:
         with self._lock:
-            return client_id is not None and client_id in self.controls
+            return client_id is not None and client_id in self.operators
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            self.controls.pop(client.client_id, None)
+            self.operators.pop(client.client_id, None)
+
+    def _all_operators(self) -> list[Operator]:
+        with self._lock:
+            return list(self.operators.values())
+
+    # the rig ----------------------------------------------------------------------------
+
+    def switch_rig(self, rig: str, client_id: int | None) -> str:
+        """Follow `rig` in every browser; the reason why not, or empty when done."""
+        if not self.is_operator(client_id):
+            return "only an operator switches the rig"
+        try:
+            check_rig_name(rig)
+        except ValueError as error:
+            return str(error)
+        with self._switch_lock:
+            current, status = self.rig.rig, self.rig.status
+            if self.estop_requested:
+                return f"E-STOP of rig {current} is not confirmed yet: the console stays on it"
+            if status is not None and status.replay is None and status.state in _NO_SWITCH_STATES:
+                return f"rig {current} is {status.state}: stop it before switching"
+            for operator in self._all_operators():
+                operator.controls.forget_pending()
+                operator.replay.forget_pending()
+            self.rig.switch(rig)
+        self._next_status_s = 0.0  # every browser shows the new rig at the next frame
+        return ""
 
     # E-STOP -----------------------------------------------------------------------------
 
@@ -157,6 +207,12 @@ class Console:
             ):
                 self.estop_requested = False
                 self._estop_wake.clear()
+            elif reply is not None and status is not None and status.replay is not None:
+                # a replay has no drives to stop: it refuses, and the operator reads why
+                self.estop_requested = False
+                self._estop_wake.clear()
+                for operator in self._all_operators():
+                    operator.controls.show_error(f"E-STOP: {reply.error}")
             else:
                 time.sleep(_ESTOP_RETRY_S)
 
@@ -165,7 +221,6 @@ class Console:
     def run(self) -> None:
         """Serve until `stop()`: the scene at 25 Hz, plots and status a few times a second."""
         threading.Thread(target=self._estop_loop, daemon=True, name="estop").start()
-        next_status = 0.0
         last = time.monotonic()
         while not self._stop.wait(_SCENE_PERIOD_S):
             now = time.monotonic()
@@ -175,12 +230,11 @@ class Console:
             # event loop wakes once instead of for each of the leg's twenty updates
             with self.server.atomic():
                 if latest is not None:
-                    speed = status.params["gait_speed_m_s"].value if status is not None else 1.0
-                    self.leg.update(latest, speed, now - last)
+                    self.leg.update(latest, _gait_speed_m_s(status), now - last)
                 self.plots.refresh(now)
             last = now
-            if now >= next_status:
-                next_status = now + _STATUS_PERIOD_S
+            if now >= self._next_status_s:
+                self._next_status_s = now + _STATUS_PERIOD_S
                 self._refresh_status(status)
 
     def _refresh_status(self, status: Status | None) -> None:
@@ -191,8 +245,8 @@ class Console:
         if block != self._last_html:
             self.status_block.content = block
             self._last_html = block
-        recorder = self.rig.recorder if self.rig.recorder_age_s() < _RECORDER_STALE_S else None
-        details = details_markdown(status, self.rig.latest, recorder)
+        recorder = self._recorder()
+        details = details_markdown(status, self.rig.latest, recorder, self.rig.rig)
         if details != self._last_details:
             self.details.content = details
             self._last_details = details
@@ -200,12 +254,21 @@ class Console:
         if events != self._last_events:
             self.events.content = events
             self._last_events = events
-        with self._lock:
-            controls = list(self.controls.values())
-        for control in controls:
-            if status is not None:
-                control.show_server_values(status)
-            control.show_recorder(recorder)
+        for operator in self._all_operators():
+            self._show_operator(operator, status, recorder)
+
+    def _recorder(self) -> RecorderStatus | None:
+        return self.rig.recorder if self.rig.recorder_age_s() < _RECORDER_STALE_S else None
+
+    def _show_operator(
+        self, operator: Operator, status: Status | None, recorder: RecorderStatus | None
+    ) -> None:
+        operator.picker.show(rig_choices(self.live_rigs.names(), self.rig.rig), self.rig.rig)
+        operator.replay.show(None if status is None else status.replay)
+        if status is not None:
+            operator.controls.show_live(status.replay is None)
+            operator.controls.show_server_values(status)
+        operator.controls.show_recorder(recorder)
 
     def stop(self) -> None:
         self._stop.set()
@@ -213,4 +276,11 @@ class Console:
     def close(self) -> None:
         self._stop.set()
         self.server.stop()
+        self.live_rigs.close()
         self.rig.close()
+
+
+def _gait_speed_m_s(status: Status | None) -> float:
+    """The treadmill's speed for the leg; 1 m/s when unknown (a replay of a bare file)."""
+    info = None if status is None else status.params.get("gait_speed_m_s")
+    return 1.0 if info is None else info.value

@@ -4,6 +4,9 @@ Built per browser (client.gui), only for operators. A control's move becomes a p
 request; the control then shows what the server confirms, or snaps back to the server's
 value with the server's reason. Requests go through one worker per browser that sends
 the newest value of each parameter, so a dragged slider never queues up stale ones.
+While the rig is a replay the buttons and the recorder's controls are hidden and the
+parameters only show the recorded values; E-STOP stays (a replay answers it with an
+error, which shows here).
 Dataflow position: the console, between a browser and the rig client.
 """
 
@@ -18,6 +21,7 @@ import viser
 
 from biartic.messages import RecorderStatus, Status
 from console.rig_client import RigClient
+from console.status_view import error_markdown
 
 SLIDERS: tuple[tuple[str, str, float, float, float], ...] = (
     ("kappa", "Allocation κ", 0.0, 1.0, 0.01),
@@ -28,6 +32,7 @@ SLIDERS: tuple[tuple[str, str, float, float, float], ...] = (
 server, not the slider, enforces them."""
 MASS = ("user_mass_kg", "User mass [kg]")
 BUTTONS = ("Start", "Stop", "Reset", "Marker")
+REPLAY_NOTE = "**Replay: controls of the live rig are off.**"
 
 
 NOTES_QUIET_S = 3.0
@@ -51,7 +56,11 @@ class OperatorControls:
         self._wake = threading.Event()
         gui = client.gui
         self.inputs: dict[str, viser.GuiSliderHandle[float] | viser.GuiNumberHandle[float]] = {}
+        self.buttons: list[viser.GuiButtonHandle] = []
+        self.live = True
+        """False while the rig is a replay: nothing here but E-STOP is sent."""
         with gui.add_folder("Controls", order=10):
+            self.replay_note = gui.add_markdown(REPLAY_NOTE, visible=False)
             for name, label, low, high, step in SLIDERS:
                 slider = gui.add_slider(label, min=low, max=high, step=step, initial_value=low)
                 self._watch(name, slider)
@@ -62,7 +71,9 @@ class OperatorControls:
             for label in BUTTONS:
                 button = gui.add_button(label)
                 button.on_click(self._on_button)
-        with gui.add_folder("Recording", order=11):
+                self.buttons.append(button)
+        self.recording = gui.add_folder("Recording", order=11)
+        with self.recording:
             self.record = gui.add_checkbox("Record", initial_value=False)
             self.record.on_update(self._on_record)
             self.notes = gui.add_text("Session notes", initial_value="")
@@ -96,8 +107,8 @@ class OperatorControls:
         self.inputs[name] = handle
 
         def on_update(event: viser.GuiEvent[Any]) -> None:
-            if event.client is None or not self._is_operator(event.client_id):
-                return  # our own echo of the server's value, or not an operator
+            if event.client is None or not self._is_operator(event.client_id) or not self.live:
+                return  # our own echo of the server's value, not an operator, or a replay
             with self._lock:
                 self._pending[name] = float(handle.value)
             self._wake.set()
@@ -105,7 +116,7 @@ class OperatorControls:
         handle.on_update(on_update)
 
     def _on_button(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
-        if not self._is_operator(event.client_id):
+        if not self._is_operator(event.client_id) or not self.live:
             return
         name = event.target.label.lower()
         extra = {"text": f"marker from {self.rig.console_id}"} if name == "marker" else {}
@@ -118,14 +129,14 @@ class OperatorControls:
             self._show_error("")
 
     def _on_record(self, event: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
-        if event.client is None or not self._is_operator(event.client_id):
-            return  # our own echo of the recorder's state, or not an operator
+        if event.client is None or not self._is_operator(event.client_id) or not self.live:
+            return  # our own echo of the recorder's state, not an operator, or a replay
         wanted = bool(self.record.value)
         problem = self.rig.recorder_command({"command": "record", "on": wanted})
         self._show_error(f"Recorder: {problem}" if problem else "")
 
     def _on_notes(self, event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
-        if event.client is None or not self._is_operator(event.client_id):
+        if event.client is None or not self._is_operator(event.client_id) or not self.live:
             return
         self._notes_edited_s = time.monotonic()
         problem = self.rig.recorder_command({"command": "notes", "text": self.notes.value})
@@ -140,6 +151,29 @@ class OperatorControls:
         typing = time.monotonic() - self._notes_edited_s < NOTES_QUIET_S
         if recorder is not None and not typing and self.notes.value != recorder.notes:
             self.notes.value = recorder.notes  # type: ignore[misc]
+
+    def show_live(self, live: bool) -> None:
+        """A live rig gets every control; a replay only E-STOP and the recorded values."""
+        if live == self.live:
+            return
+        self.live = live
+        self.forget_pending()
+        self.replay_note.visible = not live
+        for button in self.buttons:
+            button.visible = live
+        for handle in self.inputs.values():
+            handle.disabled = not live
+        self.recording.visible = live
+        self._show_error("")
+
+    def forget_pending(self) -> None:
+        """After a rig switch: no parameter moved for the old rig goes to the new one."""
+        with self._lock:
+            self._pending.clear()
+
+    def show_error(self, text: str) -> None:
+        """A problem for this operator to read, e.g. a replay's answer to E-STOP."""
+        self._show_error(text)
 
     def _send_loop(self) -> None:
         while True:
@@ -169,6 +203,6 @@ class OperatorControls:
                 handle.value = values[name]  # type: ignore[misc]  # (viser's setter)
 
     def _show_error(self, text: str) -> None:
-        shown = f'<span style="color:#c62828">**{text}**</span>' if text else ""
+        shown = error_markdown(text)
         if self.error.content != shown:
             self.error.content = shown

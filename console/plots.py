@@ -4,7 +4,8 @@
 alpha_H), "Bowden force [N]" (desired, measured), "Knee torque [Nm]", "Gait phase [-]".
 Redrawn 8 times a second with 120 min/max buckets per series (240 points, float64 as
 viser sends them): about 1.9 kB per series and redraw, 11 series, about 250 kB/s.
-"Freeze plots" holds the picture.
+"Freeze plots" holds the picture. An empty window (a rig switch, a replay's seek before
+its next sample) empties the plots.
 Dataflow position: the console, between the rolling window and the page.
 """
 
@@ -45,6 +46,7 @@ class Plots:
         self.newest_tick_ns = 0
         """tick_monotonic_ns of the newest sample drawn (for the console's bench)."""
         empty = np.zeros(2, np.float32)
+        self._blank = True
         for title, series in _PLOTS:
             handle = gui.add_uplot(
                 data=(empty, *(empty for _ in series)),
@@ -68,7 +70,9 @@ class Plots:
         self._next_s = max(self._next_s + REDRAW_PERIOD_S, now_s)  # 8 per second, no drift
         rows = self._window.window(self._window_s)
         if len(rows) < 2:
+            self._clear()
             return
+        self._blank = False
         i = self._window.index
         t = rows[:, i["t_s"]]
         columns = (
@@ -85,3 +89,11 @@ class Plots:
             handle.data = (x, *(y[:, k] for k in range(y.shape[1])))
         newest = rows[-1, i["tick_monotonic_ns"]]
         self.newest_tick_ns = int(newest) if math.isfinite(newest) else 0
+
+    def _clear(self) -> None:
+        if self._blank:
+            return
+        self._blank = True
+        empty = np.zeros(0, np.float64)
+        for handle, (_, series) in zip(self.handles, _PLOTS, strict=True):
+            handle.data = (empty, *(empty for _ in series))

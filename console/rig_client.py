@@ -2,9 +2,16 @@
 
 Keeps the newest telemetry (and a rolling window for the plots), the newest status,
 the recent events and whether the server is alive (its liveliness token), and sends
-parameter sets and commands as queries named with the console's id. A heartbeat on
-biartic/<rig>/heartbeat/<console-id> tells the server's deadman that an operator is
-here. Zenoh reconnects by itself when the server restarts; the token says when.
+parameter sets, commands and replay controls as queries named with the console's id. A
+heartbeat on biartic/<rig>/heartbeat/<console-id> tells the server's deadman that an
+operator is here. Zenoh reconnects by itself when the server restarts; the token says
+when. `switch(rig)` re-targets the same session at another rig: the old declarations
+go, everything known about the old rig is forgotten, the new rig's are declared. Each
+declaration's callbacks carry the generation they were declared in, so a sample of the
+old rig that was already under way when the switch came is dropped.
+When `seq` goes backwards or jumps forward by more than the plot window (a replay's
+seek, a server's restart), the rolling window is cleared and the events after the new
+position are dropped, so the plots and the events show only the new position's.
 Dataflow position: the console, between the bus and the page.
 """
 
@@ -15,6 +22,7 @@ import json
 import threading
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import msgspec
 import zenoh
@@ -42,12 +50,45 @@ class ParamsAnswer:
     error: str = ""
 
 
+def is_discontinuity(
+    last_seq: int, last_t_s: float, first: TelemetrySample, window_s: float
+) -> bool:
+    """Whether `first` does not continue the stream that ended at (last_seq, last_t_s).
+
+    A seek of a replay or a restarted server: `seq` goes backwards (or repeats), or the
+    time jumps forward by more than the plot window.
+    """
+    return first.seq <= last_seq or first.t_s - last_t_s > window_s
+
+
+def events_up_to(events: list[Event], seq: int) -> list[Event]:
+    """The events (newest first) that are not after tick `seq`, each once.
+
+    After a seek the replay publishes the events from the new position again, some of
+    them ahead of the first samples; the ones from after the position go, repeats too.
+    """
+    seen: set[tuple[int, str, str, float]] = set()
+    kept = []
+    for event in events:
+        key = (event.seq, event.kind, event.detail, event.t_s)
+        if event.seq <= seq and key not in seen:
+            seen.add(key)
+            kept.append(event)
+    return kept
+
+
 class RigClient:
-    def __init__(self, rig: str, connect: tuple[str, ...], console_id: str) -> None:
+    def __init__(
+        self, rig: str, connect: tuple[str, ...], console_id: str, window_s: float = 5.0
+    ) -> None:
         self.keys = RigKeys(rig)
         self.console_id = console_id
+        self.window_s = window_s
         self._session = zenoh.open(zenoh_config(connect=list(connect)))
         self._lock = threading.Lock()
+        self._switch_lock = threading.Lock()
+        self.window = RollingColumns()
+        self.bad_messages = 0
         self.latest: TelemetrySample | None = None
         self.latest_received_s = 0.0
         """time.monotonic() when the newest telemetry arrived; 0 before the first."""
@@ -56,25 +97,75 @@ class RigClient:
         self.recorder_received_s = 0.0
         self.events: collections.deque[Event] = collections.deque(maxlen=12)
         self.server_alive = False
-        self.window = RollingColumns()
-        self.bad_messages = 0
-        keys = self.keys
-        s = self._session
-        self._declared = [
-            s.declare_subscriber(keys.telemetry_batch, self._on_telemetry),
-            s.declare_subscriber(keys.status, self._on_status),
-            s.declare_subscriber(keys.events, self._on_event),
-            s.declare_subscriber(keys.recorder_status, self._on_recorder),
-            s.liveliness().declare_subscriber(keys.alive, self._on_alive, history=True),
-        ]
-        self._heartbeat = s.declare_publisher(keys.heartbeat(console_id))
+        self._generation = 0
+        self._declared: list[zenoh.Subscriber[None]] = []
+        self._heartbeat: zenoh.Publisher | None = None
+        self._declare(self.keys, self._generation)
         self._stop = threading.Event()
         self._beat = threading.Thread(target=self._beat_loop, daemon=True)
         self._beat.start()
 
+    @property
+    def rig(self) -> str:
+        """The rig this client follows now."""
+        return self.keys.rig
+
+    @property
+    def session(self) -> zenoh.Session:
+        """The console's one Zenoh session, for other listeners (the list of live rigs)."""
+        return self._session
+
+    def _forget(self) -> None:
+        """Everything known about the rig; with self._lock held."""
+        self.latest = None
+        self.latest_received_s = 0.0
+        self.status = None
+        self.recorder = None
+        self.recorder_received_s = 0.0
+        self.events.clear()
+        self.server_alive = False
+        self.window.clear()
+
+    def _declare(self, keys: RigKeys, generation: int) -> None:
+        s, g = self._session, generation
+        self._declared = [
+            s.declare_subscriber(keys.telemetry_batch, partial(self._on_telemetry, g)),
+            s.declare_subscriber(keys.status, partial(self._on_status, g)),
+            s.declare_subscriber(keys.events, partial(self._on_event, g)),
+            s.declare_subscriber(keys.recorder_status, partial(self._on_recorder, g)),
+            s.liveliness().declare_subscriber(keys.alive, partial(self._on_alive, g), history=True),
+        ]
+        publisher = s.declare_publisher(keys.heartbeat(self.console_id))
+        with self._lock:
+            self._heartbeat = publisher
+
+    def _undeclare(self) -> None:
+        for entity in self._declared:
+            entity.undeclare()  # type: ignore[no-untyped-call]
+        self._declared = []
+        with self._lock:
+            heartbeat, self._heartbeat = self._heartbeat, None
+        if heartbeat is not None:
+            heartbeat.undeclare()  # type: ignore[no-untyped-call]
+
+    def switch(self, rig: str) -> None:
+        """Follow `rig` from now on, on the same session; nothing of the old rig stays."""
+        keys = RigKeys(rig)
+        with self._switch_lock:
+            self._undeclare()
+            with self._lock:
+                self._generation += 1
+                generation = self._generation
+                self.keys = keys
+                self._forget()
+            self._declare(keys, generation)
+
     # streams ----------------------------------------------------------------------------
 
-    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+    # Each handler gets the generation it was declared in and does nothing once a switch
+    # has moved on: the check is made under the lock that the switch takes.
+
+    def _on_telemetry(self, generation: int, sample: zenoh.Sample) -> None:
         try:
             samples = decode_telemetry(sample.payload.to_bytes())
         except (msgspec.DecodeError, msgspec.ValidationError):
@@ -82,28 +173,40 @@ class RigClient:
             return
         if not samples:
             return
-        self.window.extend(samples)
+        first = samples[0]
         with self._lock:
+            if generation != self._generation:
+                return
+            last = self.latest
+            if last is not None and is_discontinuity(last.seq, last.t_s, first, self.window_s):
+                self.window.clear()
+                kept = events_up_to(list(self.events), samples[-1].seq)
+                self.events.clear()
+                self.events.extend(kept)
+            self.window.extend(samples)
             self.latest = samples[-1]
             self.latest_received_s = time.monotonic()
             self.server_alive = True
 
-    def _on_status(self, sample: zenoh.Sample) -> None:
+    def _on_status(self, generation: int, sample: zenoh.Sample) -> None:
         try:
             status = msgspec.json.decode(sample.payload.to_bytes(), type=Status)
         except (msgspec.DecodeError, msgspec.ValidationError):
             self.bad_messages += 1
             return
         with self._lock:
-            self.status = status
+            if generation == self._generation:
+                self.status = status
 
-    def _on_recorder(self, sample: zenoh.Sample) -> None:
+    def _on_recorder(self, generation: int, sample: zenoh.Sample) -> None:
         try:
             recorder = msgspec.json.decode(sample.payload.to_bytes(), type=RecorderStatus)
         except (msgspec.DecodeError, msgspec.ValidationError):
             self.bad_messages += 1
             return
         with self._lock:
+            if generation != self._generation:
+                return
             self.recorder = recorder
             self.recorder_received_s = time.monotonic()
 
@@ -124,28 +227,34 @@ class RigClient:
         except (ValueError, AttributeError):
             return body.decode(errors="replace")
 
-    def _on_event(self, sample: zenoh.Sample) -> None:
+    def _on_event(self, generation: int, sample: zenoh.Sample) -> None:
         try:
             event = msgspec.json.decode(sample.payload.to_bytes(), type=Event)
         except (msgspec.DecodeError, msgspec.ValidationError):
             self.bad_messages += 1
             return
         with self._lock:
-            self.events.appendleft(event)
+            if generation == self._generation:
+                self.events.appendleft(event)
 
-    def _on_alive(self, sample: zenoh.Sample) -> None:
+    def _on_alive(self, generation: int, sample: zenoh.Sample) -> None:
         alive = sample.kind == zenoh.SampleKind.PUT
         with self._lock:
+            if generation != self._generation:
+                return
             self.server_alive = alive
             if not alive:
                 self.status = None
 
     def _beat_loop(self) -> None:
         while not self._stop.wait(_HEARTBEAT_PERIOD_S):
-            try:
-                self._heartbeat.put(b"{}")
-            except zenoh.ZError:
-                return
+            with self._lock:  # a switch swaps the publisher under the same lock
+                if self._heartbeat is None:
+                    continue
+                try:
+                    self._heartbeat.put(b"{}")
+                except zenoh.ZError:
+                    return
 
     def telemetry_age_s(self) -> float:
         """Seconds since the newest telemetry arrived (infinite before the first)."""
@@ -183,6 +292,19 @@ class RigClient:
             return ParamsAnswer(False, current.values, str(decoded.get("error", body)))
         return ParamsAnswer(True, {k: float(v["value"]) for k, v in decoded.items()})
 
+    def replay_control(self, request: dict[str, object]) -> str:
+        """Send one control to the rig's replay; the problem, or empty when it was done."""
+        answer = self._query(self.keys.replay, json.dumps(request).encode())
+        if answer is None:
+            return "the replay did not answer"
+        try:
+            reply = json.loads(answer[1])
+        except ValueError:
+            return answer[1].decode(errors="replace")
+        if not isinstance(reply, dict):
+            return "the replay's reply is not a JSON object"
+        return "" if reply.get("ok") is True else str(reply.get("error", reply))
+
     def command(self, name: str, **fields: object) -> Reply | None:
         payload = json.dumps({"command": name, **fields}).encode()
         answer = self._query(self.keys.command, payload)
@@ -196,7 +318,6 @@ class RigClient:
     def close(self) -> None:
         self._stop.set()
         self._beat.join(1.0)
-        for entity in self._declared:
-            entity.undeclare()  # type: ignore[no-untyped-call]
-        self._heartbeat.undeclare()  # type: ignore[no-untyped-call]
+        with self._switch_lock:
+            self._undeclare()
         self._session.close()  # type: ignore[no-untyped-call]

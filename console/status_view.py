@@ -1,6 +1,9 @@
 """What the status block says, as plain functions of what the console knows.
 
-Kept apart from viser so the wording and the colours are tested without a browser.
+A live rig shows its state in its colour; a replay (a status with `replay` set) shows
+a REPLAY badge instead, with the file and the playhead, and the state the recording
+had there only as a detail. Kept apart from viser so the wording and the colours are
+tested without a browser.
 Dataflow position: the console, between the rig client and the page.
 """
 
@@ -9,7 +12,7 @@ from __future__ import annotations
 import html
 from dataclasses import dataclass
 
-from biartic.messages import Event, RecorderStatus, Status, TelemetrySample
+from biartic.messages import Event, RecorderStatus, ReplayInfo, Status, TelemetrySample
 
 STALE_AFTER_S = 0.5
 """No telemetry for this long: the page says the data is stale."""
@@ -21,6 +24,7 @@ _STATE_LOOK = {
     "estop": ("E-STOP", "#c62828"),
     "fault": ("FAULT", "#c62828"),
 }
+REPLAY_LOOK = ("REPLAY", "#5b3a8c")
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,21 +38,39 @@ class StatusView:
     """Non-empty when the data on screen cannot be trusted (stale, server gone)."""
 
 
+def position_line(info: ReplayInfo) -> str:
+    """`walk.mcap · 12.3 / 40.0 s`: the file and the playhead from the file's start."""
+    return f"{info.file} · {info.position_s - info.start_t_s:.1f} / {info.duration_s:.1f} s"
+
+
+def replay_detail(status: Status, info: ReplayInfo) -> str:
+    """The replay's line under the badge: file, playhead, playing or not, what was recorded."""
+    playing = f"playing at {info.speed:g}×" if info.playing else "paused"
+    recorded = _STATE_LOOK.get(status.state, (status.state.upper(), ""))[0]
+    faults = f" ({'; '.join(status.faults)})" if status.faults else ""
+    return f"{position_line(info)} · {playing} · recorded: {recorded}{faults}"
+
+
 def status_view(
     status: Status | None,
     server_alive: bool,
     telemetry_age_s: float,
     estop_requested: bool,
 ) -> StatusView:
+    replay = status.replay if status is not None else None
+    paused_replay = replay is not None and not replay.playing
     warning = ""
     if not server_alive:
         warning = "server not running: waiting for it to come back"
-    elif telemetry_age_s > STALE_AFTER_S:
+    elif telemetry_age_s > STALE_AFTER_S and not paused_replay:  # paused: nothing is sent
         age = "never" if telemetry_age_s == float("inf") else f"{telemetry_age_s:.1f} s ago"
         warning = f"STALE DATA: last telemetry {age}"
     if status is None:
         headline, colour = ("NO SERVER", "#5f6b7a")
         detail = ""
+    elif replay is not None:
+        headline, colour = REPLAY_LOOK
+        detail = replay_detail(status, replay)
     else:
         headline, colour = _STATE_LOOK.get(status.state, (status.state.upper(), "#5f6b7a"))
         detail = "; ".join(status.faults) if status.faults else ""
@@ -78,6 +100,13 @@ def status_html(view: StatusView) -> str:
     return "".join(parts)
 
 
+def error_markdown(text: str) -> str:
+    """A problem for the operator, in red; empty text, nothing."""
+    return (
+        f'<span style="color:#c62828">**{html.escape(text, quote=False)}**</span>' if text else ""
+    )
+
+
 def recorder_line(recorder: RecorderStatus | None) -> str:
     """The recorder's state: its file, duration, size and dropped ticks, or its error."""
     if recorder is None:
@@ -102,6 +131,7 @@ def details_markdown(
     status: Status | None,
     latest: TelemetrySample | None,
     recorder: RecorderStatus | None = None,
+    rig: str = "",
 ) -> str:
     """Gait phase, stride time, loop timing, the loop's set-up and the recorder."""
     lines = []
@@ -121,7 +151,8 @@ def details_markdown(
         )
     if status is not None or recorder is not None:
         lines.append(recorder_line(recorder))
-    return "  \n".join(lines) or "waiting for the server…"
+    waiting = f"waiting for the server of rig **{rig}**…" if rig else "waiting for the server…"
+    return "  \n".join(lines) or waiting
 
 
 def events_markdown(events: list[Event]) -> str:

@@ -32,7 +32,7 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from biartic.bus import SERVER_VERSION, RigKeys, zenoh_config
+from biartic.bus import ANY_LOOPBACK_PORT, SERVER_VERSION, RigKeys, zenoh_config
 from biartic.messages import (
     Event,
     ParamInfo,
@@ -103,10 +103,9 @@ class Recorder:
         self._last_size = 0
         self._last_samples = 0
         self._last_dropped = 0
-        # a listener of its own (any free port on loopback) lets the rig's other peers, the
-        # consoles, connect to it through gossip: a peer does not route for others
+        # a listener of its own lets the consoles reach it (biartic.bus.ANY_LOOPBACK_PORT)
         self._session = zenoh.open(
-            zenoh_config(listen=["tcp/127.0.0.1:0"], connect=list(options.connect))
+            zenoh_config(listen=[ANY_LOOPBACK_PORT], connect=list(options.connect))
         )
         keys, s = self.keys, self._session
         self._subscribers = [

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -29,7 +30,7 @@ CHROMIUM = shutil.which("chromium")
 if CHROMIUM is None:
     pytest.skip("no chromium on PATH", allow_module_level=True)
 
-from playwright.sync_api import Browser, Locator, Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Browser, Locator, Page, expect, sync_playwright  # noqa: E402
 
 START_TIMEOUT_S = 90.0
 
@@ -375,7 +376,7 @@ def test_a_hand_made_websocket_client_cannot_control_without_the_pin(
     try:
         forged.read(5.0)
         assert "Operator PIN" in forged.labels
-        assert not {"Allocation κ", "Start", "E-STOP", "Record"} & set(forged.labels)
+        assert not {"Allocation κ", "Start", "E-STOP", "Record", "Rig"} & set(forged.labels)
         # the operator's own slider, by its id, from a client without the PIN
         forged.send_value(operators_kappa, 0.91)
         forged.send_value(forged.labels["Unlock controls"], True)  # no PIN typed
@@ -398,3 +399,62 @@ def _endpoint_of(bench: Bench) -> str:
     argv = bench.process.args
     assert isinstance(argv, list)
     return str(argv[argv.index("--endpoint") + 1])
+
+
+def _exact_input(page: Page, label: str) -> Locator:
+    """The input of the control labelled exactly `label` ("Rig" is part of other labels)."""
+    exact = re.compile(f"^{re.escape(label)}$")
+    row = page.locator("label").filter(has_text=exact).first.locator("xpath=ancestor::div[2]")
+    return row.locator("input:not([type=hidden])").first
+
+
+def _pick_rig(page: Page, rig: str) -> None:
+    _exact_input(page, "Rig").click()
+    page.get_by_role("option", name=rig, exact=True).click()
+
+
+def test_the_console_switches_to_a_replay_next_to_the_server_and_back(
+    bench: Bench, browser: Browser, tmp_path: Path
+) -> None:
+    """Last in the file: it moves the shared console to another rig (and back)."""
+    from tests.test_console_replay import write_constant  # noqa: PLC0415
+
+    walk = write_constant(tmp_path / "walk.mcap", 5.0)
+    # connected to the server and listening too: Zenoh peers do not pass on each other's
+    # traffic, so the console reaches the replay at the address the server gossips
+    argv = [
+        sys.executable, "-m", "biartic", "replay", str(walk), "--paused",
+        "--rig", "browser-replay", "--connect", _endpoint_of(bench),
+        "--listen", f"tcp/127.0.0.1:{free_port()}",
+    ]  # fmt: skip
+    replay = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    page = _open(browser, bench.url)
+    try:
+        rig = _exact_input(page, "Rig")
+        expect(rig).to_have_value("browser")
+        rig.click()  # the replay, connected to the server only, is listed too
+        page.get_by_role("option", name="browser-replay", exact=True).wait_for(timeout=60_000)
+        page.keyboard.press("Escape")
+        assert bench.command("start")["state"] == "running"
+        _pick_rig(page, "browser-replay")  # refused while the rig runs
+        page.get_by_text("rig browser is running: stop it before switching").wait_for()
+        expect(rig).to_have_value("browser")
+        bench.command("stop")
+        _wait(lambda: bench.state() == "idle")
+        _pick_rig(page, "browser-replay")
+        page.locator('[data-state="REPLAY"]').wait_for(timeout=20_000)
+        page.get_by_text("walk.mcap · 0.0 / 20.0 s").first.wait_for()
+        assert page.get_by_role("button", name="Start", exact=True).count() == 0
+        _pick_rig(page, "browser")
+        page.locator('[data-state="STOPPED"]').wait_for(timeout=20_000)
+        page.get_by_role("button", name="Start", exact=True).wait_for()
+        assert page.get_by_text("walk.mcap").count() == 0
+    finally:
+        page.close()
+        bench.command("reset")
+        replay.send_signal(signal.SIGINT)
+        try:
+            replay.wait(15.0)
+        except subprocess.TimeoutExpired:
+            replay.kill()
+            replay.wait()

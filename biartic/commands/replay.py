@@ -21,7 +21,7 @@ from types import FrameType
 
 import zenoh
 
-from biartic.bus import DEFAULT_ENDPOINT, check_rig_name
+from biartic.bus import ANY_LOOPBACK_PORT, DEFAULT_ENDPOINT, check_rig_name
 from biartic.commands.arguments import Subparsers, finite_float
 from recordings.replay import DEFAULT_REPLAY_RIG, Replay, ReplayOptions, RigTakenError
 from recordings.replay_clock import SPEED_MAX, SPEED_MIN
@@ -68,7 +68,8 @@ def replay_options(args: argparse.Namespace) -> ReplayOptions:
     return ReplayOptions(
         rig=args.rig,
         speed=args.speed,
-        listen=tuple(args.listen),
+        # a listener of its own lets consoles connected to a server reach it
+        listen=tuple(args.listen) or (ANY_LOOPBACK_PORT,),
         connect=tuple(connect),
         paused=args.paused,
         exit_at_end=args.exit_at_end,
