@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -24,7 +23,7 @@ from pathlib import Path
 
 import zenoh
 
-from bench.server_loop import free_port
+from bench.server_loop import free_port, stop_process
 from biartic.bus import RigKeys, zenoh_config
 from recordings.session_reader import read_session
 
@@ -80,16 +79,6 @@ def _wait(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
         time.sleep(0.1)
 
 
-def _stop(process: subprocess.Popen[bytes]) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(15.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 def _run(out: Path, endpoint: str, duration_s: float) -> tuple[float, float]:
     """(recorder CPU s, wall s) over one session of `duration_s` in tick time."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
@@ -124,8 +113,8 @@ def _run(out: Path, endpoint: str, duration_s: float) -> tuple[float, float]:
     finally:
         watch.undeclare()  # type: ignore[no-untyped-call]
         session.close()  # type: ignore[no-untyped-call]
-        _stop(recorder)
-        _stop(server)
+        stop_process(recorder)
+        stop_process(server)
     return cpu_s, wall_s
 
 

@@ -102,7 +102,7 @@ def _command(session: zenoh.Session, keys: RigKeys, name: str) -> dict[str, obje
     raise RuntimeError(f"no reply to command {name!r}")
 
 
-def _stop(process: subprocess.Popen[bytes]) -> None:
+def stop_process(process: subprocess.Popen[bytes]) -> None:
     """SIGTERM, then wait; the server stops its rig and exits within about a second."""
     if process.poll() is not None:
         return
@@ -195,10 +195,10 @@ def measure(duration_s: float = DURATION_S) -> ServerLoopResult:
             finally:
                 session.close()  # type: ignore[no-untyped-call]
         except RuntimeError as error:
-            _stop(process)
+            stop_process(process)
             raise RuntimeError(f"{error}; the server's output ends:\n{_tail(log)}") from None
         finally:
-            _stop(process)
+            stop_process(process)
         exited = None
         if watched.exit_code is not None:
             exited = _exit_reason(watched.exit_code, log)

@@ -98,11 +98,8 @@ class Recorder:
         self._error = ""
         self._failed_this_run = False
         """A session of this run failed: wait for the next start (or Record) to try again."""
-        self._last_file = ""
-        self._last_duration_s = 0.0
-        self._last_size = 0
-        self._last_samples = 0
-        self._last_dropped = 0
+        self._newest: SessionWriter | None = None
+        """The open session's writer, or the last one's (its counts stay after closing)."""
         # a listener of its own lets the consoles reach it (biartic.bus.ANY_LOOPBACK_PORT)
         self._session = zenoh.open(
             zenoh_config(listen=[ANY_LOOPBACK_PORT], connect=list(options.connect))
@@ -248,7 +245,7 @@ class Recorder:
             return
         self._error = ""
         self._open = _Open(writer, start_seq)
-        self._last_file = str(path)
+        self._newest = writer
         if params:
             writer.add_params(ParamSet(seq=start_seq, params=params))
         with self._controls.lock:
@@ -272,7 +269,6 @@ class Recorder:
         except OSError as error:
             writer.abandon()
             self._error = f"{writer.path}: {_why(error)}; kept up to its last second"
-        self._remember(writer)
 
     def _fail(self, error: OSError) -> None:
         session = self._open
@@ -282,18 +278,10 @@ class Recorder:
         self._open = None
         self._failed_this_run = True
         session.writer.abandon()
-        self._remember(session.writer)
         self._error = (
             f"{session.writer.path}: {_why(error)}; the session ends here and the file keeps "
             "what was written up to its last second (biartic recover)"
         )
-
-    def _remember(self, writer: SessionWriter) -> None:
-        self._last_file = str(writer.path)
-        self._last_duration_s = writer.duration_s
-        self._last_size = writer.bytes_written
-        self._last_samples = writer.samples
-        self._last_dropped = writer.missing
 
     def _record_params(self, writer: SessionWriter, seq: int) -> None:
         params = self._params()
@@ -383,10 +371,12 @@ class Recorder:
         return ""
 
     def status(self) -> RecorderStatus:
-        session = self._open
-        writer = session.writer if session is not None else None
+        shown = self._newest
         armed = self._controls.armed
-        state = "recording" if writer else "error" if self._error else "waiting" if armed else "off"
+        recording = self._open is not None
+        state = (
+            "recording" if recording else "error" if self._error else "waiting" if armed else "off"
+        )
         with self._controls.lock:
             notes = self._controls.notes
         return RecorderStatus(
@@ -395,11 +385,11 @@ class Recorder:
             armed=armed,
             mode="continuous" if self.options.continuous else "auto",
             directory=str(self.options.directory),
-            file=str(writer.path) if writer else self._last_file,
-            duration_s=writer.duration_s if writer else self._last_duration_s,
-            size_bytes=writer.bytes_written if writer else self._last_size,
-            samples=writer.samples if writer else self._last_samples,
-            dropped=writer.missing if writer else self._last_dropped,
+            file=str(shown.path) if shown else "",
+            duration_s=shown.duration_s if shown else 0.0,
+            size_bytes=shown.bytes_written if shown else 0,
+            samples=shown.samples if shown else 0,
+            dropped=shown.missing if shown else 0,
             error=self._error,
             notes=notes,
         )

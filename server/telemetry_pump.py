@@ -19,7 +19,6 @@ import msgspec
 import zenoh
 
 from biartic.bus import TELEMETRY_BATCH_TICKS
-from biartic.messages import TelemetrySample
 from server.loop_stats import LoopStats
 from server.telemetry_ring import COMPUTE_COLUMN, LATENESS_COLUMN, TelemetryRing, samples_of_rows
 
@@ -40,7 +39,9 @@ class TelemetryPump:
         self._stats = stats
         self._every_tick = every_tick
         self._batched = batched
-        self._waiting: list[TelemetrySample] = []
+        self._waiting: list[bytes] = []
+        """Encoded samples for the next batch, from `_waiting_from_seq` on."""
+        self._waiting_from_seq = 0
         self.seq = 0
         """The newest seq published."""
 
@@ -58,12 +59,15 @@ class TelemetryPump:
             self._stats.add(rows[:, LATENESS_COLUMN], rows[:, COMPUTE_COLUMN])
             samples = samples_of_rows(rows)
             self.seq = samples[-1].seq
+            encoded = [encode(sample) for sample in samples]  # once, for both streams
             waiting = self._waiting
-            waiting.extend(samples)
+            if not waiting:
+                self._waiting_from_seq = samples[0].seq
+            waiting.extend(encoded)
             try:
-                self._every_tick.put(encode(samples))
-                if samples[-1].seq - waiting[0].seq >= TELEMETRY_BATCH_TICKS - 1:
-                    self._batched.put(encode(waiting))
+                self._every_tick.put(_json_array(encoded))
+                if samples[-1].seq - self._waiting_from_seq >= TELEMETRY_BATCH_TICKS - 1:
+                    self._batched.put(_json_array(waiting))
                     waiting.clear()
             except zenoh.ZError:
                 return  # the session closed under us: shutting down
@@ -72,7 +76,11 @@ class TelemetryPump:
     def _flush(self) -> None:
         if self._waiting:
             try:
-                self._batched.put(msgspec.json.encode(self._waiting))
+                self._batched.put(_json_array(self._waiting))
             except zenoh.ZError:
                 return
             self._waiting.clear()
+
+
+def _json_array(encoded: list[bytes]) -> bytes:
+    return b"[" + b",".join(encoded) + b"]"

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from biartic.bus import RigKeys, zenoh_config
+from tests.process_helpers import wait_until
 
 START_TIMEOUT_S = 60.0
 
@@ -77,12 +78,8 @@ class ServerClient:
         return reply
 
     def wait_for(self, predicate: object, timeout_s: float = 20.0) -> None:
-        assert callable(predicate)
-        deadline = time.monotonic() + timeout_s
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise AssertionError("condition not reached in time")
-            time.sleep(0.05)
+        assert callable(predicate)  # (untyped: tests bind loop values as lambda defaults)
+        wait_until(predicate, timeout_s)
 
 
 def server_argv(rig: str, port: int, *extra: str) -> list[str]:

@@ -23,6 +23,7 @@ import zenoh
 
 from biartic.bus import RigKeys, zenoh_config
 from tests.bus_helpers import Collector, free_port
+from tests.process_helpers import START_TIMEOUT_S, stop_process, wait_http, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -31,8 +32,6 @@ if CHROMIUM is None:
     pytest.skip("no chromium on PATH", allow_module_level=True)
 
 from playwright.sync_api import Browser, Locator, Page, expect, sync_playwright  # noqa: E402
-
-START_TIMEOUT_S = 90.0
 
 
 @dataclass
@@ -74,29 +73,6 @@ class Bench:
         return float(str(samples[-1]["kappa"])) if samples else -1.0
 
 
-def _wait(predicate: object, timeout_s: float = 20.0) -> None:
-    assert callable(predicate)
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached in time")
-        time.sleep(0.05)
-
-
-def _wait_http(url: str, process: subprocess.Popen[bytes]) -> None:
-    import urllib.request  # noqa: PLC0415
-
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while True:
-        try:
-            with urllib.request.urlopen(url, timeout=1.0):
-                return
-        except OSError:
-            if process.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"{url} did not come up") from None
-            time.sleep(0.3)
-
-
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
     port, http_port = free_port(), free_port()
@@ -116,18 +92,13 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
     ]
     try:
         url = f"http://127.0.0.1:{http_port}"
-        _wait_http(url, process)
-        _wait(lambda: len(status.snapshot()) > 0, START_TIMEOUT_S)
+        wait_http(url, process)
+        wait_until(lambda: len(status.snapshot()) > 0, START_TIMEOUT_S)
         yield Bench(process, session, keys, url, telemetry, status)
     finally:
         for subscriber in subscribers:
             subscriber.undeclare()  # type: ignore[no-untyped-call]
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(15.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        stop_process(process)
         session.close()  # type: ignore[no-untyped-call]
 
 
@@ -185,7 +156,7 @@ def test_moving_kappa_changes_kappa_in_telemetry(bench: Bench, browser: Browser)
     page = _open(browser, bench.url)
     try:
         _type_into(page, "Allocation κ", "0.55")
-        _wait(lambda: abs(bench.latest_kappa() - 0.55) < 1e-9)
+        wait_until(lambda: abs(bench.latest_kappa() - 0.55) < 1e-9)
         assert bench.param("kappa") == 0.55
     finally:
         page.close()
@@ -219,7 +190,7 @@ def test_estop_between_slider_moves_is_never_lost(bench: Bench, browser: Browser
             page.wait_for_timeout(10)
             slider.press("ArrowLeft")
             try:
-                _wait(lambda: bench.state() == "estop", timeout_s=5.0)
+                wait_until(lambda: bench.state() == "estop", timeout_s=5.0)
                 stopped += 1
             except AssertionError:
                 pass
@@ -233,9 +204,9 @@ def test_two_browsers_stay_in_sync(bench: Bench, browser: Browser) -> None:
     first, second = _open(browser, bench.url), _open(browser, bench.url)
     try:
         _type_into(first, "Ankle stiffness k_A [Nm/rad/kg]", "5.5")
-        _wait(lambda: bench.param("ankle_stiffness_Nm_per_rad_kg") == 5.5)
+        wait_until(lambda: bench.param("ankle_stiffness_Nm_per_rad_kg") == 5.5)
         box = _input(second, "Ankle stiffness k_A [Nm/rad/kg]")
-        _wait(lambda: box.input_value() in {"5.5", "5.50"}, timeout_s=10.0)
+        wait_until(lambda: box.input_value() in {"5.5", "5.50"}, timeout_s=10.0)
     finally:
         first.close()
         second.close()
@@ -281,15 +252,10 @@ def observed(bench: Bench, tmp_path_factory: pytest.TempPathFactory) -> Iterator
     process = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     try:
         url = f"http://127.0.0.2:{http_port}"
-        _wait_http(url, process)
+        wait_http(url, process)
         yield Observed(url, "127.0.0.2", http_port)
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(15.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        stop_process(process)
 
 
 def _unlock(page: Page, pin: str) -> None:
@@ -386,9 +352,9 @@ def test_a_hand_made_websocket_client_cannot_control_without_the_pin(
         # the same client with the PIN gets controls, and they work: the path is real
         forged.send_value(forged.labels["Operator PIN"], "4321")
         forged.send_value(forged.labels["Unlock controls"], True)
-        _wait(lambda: forged.read(0.5) and "Allocation κ" in forged.labels)
+        wait_until(lambda: forged.read(0.5) and "Allocation κ" in forged.labels)
         forged.send_value(forged.labels["Allocation κ"], 0.91)
-        _wait(lambda: bench.param("kappa") == 0.91)
+        wait_until(lambda: bench.param("kappa") == 0.91)
     finally:
         forged.close()
         operator.close()
@@ -440,7 +406,7 @@ def test_the_console_switches_to_a_replay_next_to_the_server_and_back(
         page.get_by_text("rig browser is running: stop it before switching").wait_for()
         expect(rig).to_have_value("browser")
         bench.command("stop")
-        _wait(lambda: bench.state() == "idle")
+        wait_until(lambda: bench.state() == "idle")
         _pick_rig(page, "browser-replay")
         page.locator('[data-state="REPLAY"]').wait_for(timeout=20_000)
         page.get_by_text("walk.mcap · 0.0 / 20.0 s").first.wait_for()

@@ -15,7 +15,6 @@ import math
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -37,8 +36,6 @@ from bench.viser_frames import decode_frame
 from biartic.bus import RigKeys, zenoh_config
 from biartic.messages import (
     Event,
-    LoopTiming,
-    ParamInfo,
     ReplayInfo,
     Status,
     TelemetrySample,
@@ -49,12 +46,12 @@ from console.rig_client import events_up_to, is_discontinuity
 from console.rig_list import rig_choices
 from console.status_view import REPLAY_LOOK, details_markdown, status_view
 from recordings.session_reader import read_session
-from recordings.session_writer import SessionWriter
 from tests.bus_helpers import free_port
+from tests.process_helpers import START_TIMEOUT_S, stop_process, wait_until
+from tests.session_files import new_writer, recorded_status, sample
 
 CHROMIUM = shutil.which("chromium")
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH")
-START_TIMEOUT_S = 90.0
 WAIT_S = 30.0
 """How long a test waits for something that normally takes a second or two."""
 TICKS = 30_000
@@ -68,49 +65,9 @@ M_ANKLE = 2
 # --- files --------------------------------------------------------------------------------
 
 
-def sample(seq: int, torque_Nm: float | None = None) -> TelemetrySample:
-    """A tick whose values depend on its seq (or a constant torque), so nothing mixes up."""
-    x = math.sin(0.003 * seq) + 0.01 * (seq % 13)
-    torque = 80.0 * x if torque_Nm is None else torque_Nm
-    return TelemetrySample(
-        seq=seq, t_s=seq * 0.001, gait_phase=(seq % 1100) / 1100, touchdown=seq % 1100 == 0,
-        stride_time_s=1.1, ankle_angle_rad=0.2 * x, ankle_angle_ref_rad=0.21 * x,
-        normative_torque_Nm=torque + 1.0, ankle_torque_ref_Nm=torque + 0.5,
-        ankle_torque_Nm=torque, prosthesis_torque_des_Nm=0.7 * torque,
-        prosthesis_torque_Nm=0.69 * torque, bowden_force_des_N=2.0 * torque,
-        bowden_force_N=1.99 * torque, knee_torque_Nm=0.1 * torque, knee_angle_rad=0.3 * x,
-        shank_angular_velocity_rad_s=2.0 * x, prosthesis_current_A=0.0, bowden_current_A=0.0,
-        kappa=0.3, tick_monotonic_ns=10**9 + seq * 10**6,
-    )  # fmt: skip
-
-
-_TIMING = LoopTiming(
-    ticks=1000, lateness_p50_us=20.0, lateness_p99_us=80.0, lateness_max_us=150.0, overruns=0,
-    compute_p99_us=60.0,
-)  # fmt: skip
-_PARAMS = {
-    "kappa": ParamInfo(value=0.3, unit="", min=0.0, max=1.0, applied=0.3),
-    "ankle_stiffness_Nm_per_rad_kg": ParamInfo(value=4.0, unit="Nm/rad/kg", min=0.0, max=10.0),
-    "user_mass_kg": ParamInfo(value=85.0, unit="kg", min=30.0, max=200.0),
-    "gait_speed_m_s": ParamInfo(value=1.0, unit="m/s", min=0.3, max=2.0),
-}
-
-
-def recorded_status(seq: int, state: str = "running") -> Status:
-    return Status(
-        rig="lab", server_version="0.3.0", state=state, faults=[], params=_PARAMS, seq=seq,
-        uptime_s=seq * 0.001, loop_last_second=_TIMING, loop_since_start=_TIMING,
-        realtime={"scheduler": "SCHED_FIFO"}, drivers={"kind": "simulated"},
-        telemetry_dropped=0, consoles=1, deadman_timeout_s=None,
-    )  # fmt: skip
-
-
 def write_walk(path: Path, ticks: int = TICKS) -> Path:
     """A walk of `ticks` samples, a status every 0.5 s, and the two markers."""
-    writer = SessionWriter(
-        path, "lab", software_version="0.1.0", server_version="0.3.0", mode="manual",
-        start_params={"kappa": 0.3}, user_mass_kg=85.0,
-    )  # fmt: skip
+    writer = new_writer(path)
     for first in range(0, ticks, 1000):
         writer.add_samples([sample(seq) for seq in range(first, min(first + 1000, ticks))])
         writer.add_status(recorded_status(first))
@@ -124,10 +81,7 @@ def write_walk(path: Path, ticks: int = TICKS) -> Path:
 
 def write_constant(path: Path, torque_Nm: float, ticks: int = 20_000) -> Path:
     """A file without statuses or events whose ankle torque is `torque_Nm` throughout."""
-    writer = SessionWriter(
-        path, "lab", software_version="0.1.0", server_version="0.3.0", mode="manual",
-        start_params={}, user_mass_kg=85.0,
-    )  # fmt: skip
+    writer = new_writer(path, start_params={})
     writer.add_samples([sample(seq, torque_Nm) for seq in range(ticks)])
     writer.close("stopped")
     return path
@@ -206,24 +160,6 @@ def _argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "biartic", *args]
 
 
-def _stop(process: subprocess.Popen[bytes]) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(15.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
-def _until(predicate: Callable[[], bool], what: str, timeout_s: float = WAIT_S) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what}: not reached in {timeout_s:g} s")
-        time.sleep(0.05)
-
-
 @dataclass
 class Listener:
     """A plain Zenoh client of one replay: its telemetry and statuses, as they come."""
@@ -274,16 +210,16 @@ def replay_process(
         session.declare_subscriber(listener.keys.status, listener.on_status),
     ]
     try:
-        _until(
+        wait_until(
             lambda: process.poll() is None and listener.replay() is not None,
-            f"a status of the replay of {path.name}",
             START_TIMEOUT_S,
+            f"a status of the replay of {path.name}",
         )
         yield process, listener
     finally:
         for subscriber in declared:
             subscriber.undeclare()  # type: ignore[no-untyped-call]
-        _stop(process)
+        stop_process(process)
 
 
 @contextmanager
@@ -303,10 +239,10 @@ def console_process(rig: str, endpoints: list[str]) -> Iterator[str]:
             return False
 
     try:
-        _until(answers, f"the console's page at {url}", START_TIMEOUT_S)
+        wait_until(answers, START_TIMEOUT_S, f"the console's page at {url}")
         yield url
     finally:
-        _stop(process)
+        stop_process(process)
 
 
 @contextmanager

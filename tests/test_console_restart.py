@@ -13,13 +13,12 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
-import urllib.request
 from collections.abc import Iterator
 
 import pytest
 
 from tests.bus_helpers import free_port, server_argv
+from tests.process_helpers import stop_process, wait_http
 
 pytestmark = pytest.mark.slow
 
@@ -33,28 +32,6 @@ RIG = "restart"
 ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1")
 
 
-def _stop(process: subprocess.Popen[bytes]) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(15.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
-def _wait_http(url: str) -> None:
-    deadline = time.monotonic() + 90.0
-    while True:
-        try:
-            with urllib.request.urlopen(url, timeout=1.0):
-                return
-        except OSError:
-            if time.monotonic() > deadline:
-                raise AssertionError(f"{url} did not come up") from None
-            time.sleep(0.3)
-
-
 @pytest.fixture
 def processes() -> Iterator[list[subprocess.Popen[bytes]]]:
     started: list[subprocess.Popen[bytes]] = []
@@ -62,7 +39,7 @@ def processes() -> Iterator[list[subprocess.Popen[bytes]]]:
         yield started
     finally:
         for process in reversed(started):
-            _stop(process)
+            stop_process(process, signal.SIGTERM)
 
 
 def test_the_console_says_the_server_is_gone_and_follows_it_back(
@@ -76,7 +53,7 @@ def test_the_console_says_the_server_is_gone_and_follows_it_back(
     ]  # fmt: skip
     processes.append(subprocess.Popen(console_argv, env=ENV))
     url = f"http://127.0.0.1:{http_port}"
-    _wait_http(url)
+    wait_http(url)
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(
             executable_path=CHROMIUM, args=["--no-sandbox", "--use-gl=swiftshader"]
@@ -84,7 +61,7 @@ def test_the_console_says_the_server_is_gone_and_follows_it_back(
         page = browser.new_page(viewport={"width": 1400, "height": 900})
         page.goto(url)
         page.get_by_text("STOPPED").first.wait_for(timeout=90_000)
-        _stop(processes[0])  # the server goes away
+        stop_process(processes[0], signal.SIGTERM)  # the server goes away
         page.get_by_text("server not running").first.wait_for(timeout=30_000)
         processes[0] = subprocess.Popen(server_argv(RIG, bus_port), env=ENV)
         page.get_by_text("server not running").first.wait_for(state="detached", timeout=90_000)

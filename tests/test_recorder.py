@@ -15,7 +15,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from biartic.metrics import columns_from_samples, stride_metrics
 from recordings.format import CHANNELS, DESIGN_ATTACHMENT, SESSION_METADATA
 from recordings.session_reader import read_session
 from tests.bus_helpers import Collector, ServerClient, free_port, running_server
+from tests.process_helpers import stop_process, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -43,25 +43,6 @@ def _seqs(samples: list[dict[str, object]]) -> list[int]:
 def _recorder_status(collector: Collector) -> dict[str, object] | None:
     statuses = collector.snapshot()
     return statuses[-1] if statuses else None
-
-
-def _wait(predicate: object, timeout_s: float = 30.0) -> None:
-    assert callable(predicate)
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached in time")
-        time.sleep(0.05)
-
-
-def _stop(process: subprocess.Popen[bytes]) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(20.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
 
 
 def test_up_record_writes_a_session_with_every_tick(tmp_path: Path) -> None:
@@ -82,14 +63,14 @@ def test_up_record_writes_a_session_with_every_tick(tmp_path: Path) -> None:
     ]
     client = ServerClient(up, session, keys)
     try:
-        _wait(lambda: len(telemetry.snapshot()) > 0 and _recorder_status(recorder), 90.0)
+        wait_until(lambda: len(telemetry.snapshot()) > 0 and _recorder_status(recorder), 90.0)
         client.command("start")
         started = len(telemetry.snapshot())
-        _wait(lambda: len(telemetry.snapshot()) - started > SESSION_S * 1000, 60.0)
+        wait_until(lambda: len(telemetry.snapshot()) - started > SESSION_S * 1000, 60.0)
         client.command("marker", text="halfway there")
         client.command("stop")
-        _wait(lambda: client.command("marker")["state"] == "idle")
-        _wait(lambda: (_recorder_status(recorder) or {}).get("state") == "waiting")
+        wait_until(lambda: client.command("marker")["state"] == "idle")
+        wait_until(lambda: (_recorder_status(recorder) or {}).get("state") == "waiting")
         status = _recorder_status(recorder)
         assert status is not None
         path = Path(str(status["file"]))
@@ -98,7 +79,7 @@ def test_up_record_writes_a_session_with_every_tick(tmp_path: Path) -> None:
     finally:
         for subscriber in subscribers:
             subscriber.undeclare()  # type: ignore[no-untyped-call]
-        _stop(up)
+        stop_process(up)
         session.close()  # type: ignore[no-untyped-call]
 
     with path.open("rb") as stream:
@@ -178,13 +159,15 @@ def test_a_recorder_killed_mid_session_leaves_a_file_that_recovers(
     recorder = _recorder(server, tmp_path)
     try:
         # the recorder comes up while the rig runs: its session starts at once
-        _wait(lambda: float(str((_recorder_status(statuses) or {}).get("duration_s", 0))) > 4.0)
+        wait_until(
+            lambda: float(str((_recorder_status(statuses) or {}).get("duration_s", 0))) > 4.0
+        )
         written_s = float(str((_recorder_status(statuses) or {})["duration_s"]))
         recorder.send_signal(signal.SIGKILL)
         recorder.wait()
     finally:
         subscriber.undeclare()  # type: ignore[no-untyped-call]
-        _stop(recorder)
+        stop_process(recorder)
     (path,) = tmp_path.glob("*.mcap")
     cut = read_session(path)
     assert not cut.complete
@@ -207,7 +190,7 @@ def _rig_runs_on(server: ServerClient) -> None:
     state = server.command("marker")
     assert state["state"] == "running"
     before = int(str(state["seq"]))
-    _wait(lambda: int(str(server.command("marker")["seq"])) > before + 500)
+    wait_until(lambda: int(str(server.command("marker")["seq"])) > before + 500)
 
 
 def test_a_directory_that_cannot_be_written_is_an_error_the_rig_runs_on(
@@ -218,7 +201,7 @@ def test_a_directory_that_cannot_be_written_is_an_error_the_rig_runs_on(
     statuses, subscriber = _watch_recorder(server)
     recorder = _recorder(server, blocker / "sessions")
     try:
-        _wait(lambda: (_recorder_status(statuses) or {}).get("state") == "error")
+        wait_until(lambda: (_recorder_status(statuses) or {}).get("state") == "error")
         error = str((_recorder_status(statuses) or {})["error"])
         assert "cannot write a session in" in error
         assert str(blocker / "sessions") in error
@@ -226,7 +209,7 @@ def test_a_directory_that_cannot_be_written_is_an_error_the_rig_runs_on(
         assert recorder.poll() is None
     finally:
         subscriber.undeclare()  # type: ignore[no-untyped-call]
-        _stop(recorder)
+        stop_process(recorder)
 
 
 @pytest.fixture
@@ -250,14 +233,14 @@ def test_a_full_disk_is_an_error_the_rig_runs_on(server: ServerClient, small_dis
     statuses, subscriber = _watch_recorder(server)
     recorder = _recorder(server, small_disk)
     try:
-        _wait(lambda: (_recorder_status(statuses) or {}).get("state") == "error", 60.0)
+        wait_until(lambda: (_recorder_status(statuses) or {}).get("state") == "error", 60.0)
         error = str((_recorder_status(statuses) or {})["error"])
         assert "disk full" in error
         _rig_runs_on(server)
         assert recorder.poll() is None
     finally:
         subscriber.undeclare()  # type: ignore[no-untyped-call]
-        _stop(recorder)
+        stop_process(recorder)
     (path,) = small_disk.glob("*.mcap")
     kept = read_session(path)  # what fitted reads back, tick by tick
     seqs = [s.seq for s in kept.samples]

@@ -1,4 +1,4 @@
-"""`biartic replay`: the pure clock and controls, and real replays of real session files.
+"""`biartic replay`: real replays of real session files (the pure parts: test_replay_clock).
 
 The bus tests write MCAP files with SessionWriter, play them over real Zenoh sessions on
 loopback (free ports) and listen with plain subscribers. A replay started `--paused`
@@ -22,308 +22,25 @@ from pathlib import Path
 import msgspec
 import pytest
 import zenoh
-from hypothesis import given
-from hypothesis import strategies as st
 from mcap.writer import Writer
 
 from biartic.bus import RigKeys, zenoh_config
 from biartic.cli import main
 from biartic.messages import (
     Event,
-    LoopTiming,
-    ParamInfo,
     ReplayInfo,
     Status,
     TelemetrySample,
     decode_telemetry,
 )
-from recordings.format import ParamSet
 from recordings.replay import Replay, ReplayOptions
-from recordings.replay_clock import Control, ReplayClock, parse_control
 from recordings.replay_recording import Recording
-from recordings.session_reader import Session, read_session
-from recordings.session_writer import SessionWriter
+from recordings.session_reader import read_session
 from tests.bus_helpers import free_port
+from tests.session_files import MARKER, START, TICKS, write_session
 
 WAIT_S = 20.0
 """How long a test waits for something that normally takes well under a second."""
-TICKS = 3000
-MARKER = Event(seq=1500, kind="marker", detail="trial 3", t_s=1.5, who="test", state="running")
-START = Event(
-    seq=100, kind="state", detail="idle -> running: start by test", t_s=0.1, state="running"
-)
-
-
-# --- files --------------------------------------------------------------------------------
-
-
-def sample(seq: int) -> TelemetrySample:
-    """A tick whose every value depends on its seq, so a mix-up cannot go unseen."""
-    x = math.sin(0.01 * seq)
-    return TelemetrySample(
-        seq=seq, t_s=seq * 0.001, gait_phase=(seq % 1000) / 1000, touchdown=seq % 1000 == 0,
-        stride_time_s=1.0 + 1e-6 * seq, ankle_angle_rad=0.2 * x, ankle_angle_ref_rad=0.21 * x,
-        normative_torque_Nm=100.0 * x, ankle_torque_ref_Nm=90.0 * x, ankle_torque_Nm=89.0 * x,
-        prosthesis_torque_des_Nm=63.0 * x, prosthesis_torque_Nm=62.5 * x,
-        bowden_force_des_N=300.0 * x, bowden_force_N=299.0 * x, knee_torque_Nm=12.0 * x,
-        knee_angle_rad=0.3 * x, shank_angular_velocity_rad_s=2.0 * x,
-        prosthesis_current_A=5.0 * x, bowden_current_A=4.0 * x, kappa=0.3,
-        tick_monotonic_ns=10**9 + seq * 10**6,
-    )  # fmt: skip
-
-
-def status(seq: int, state: str = "running") -> Status:
-    timing = LoopTiming(
-        ticks=0, lateness_p50_us=0.0, lateness_p99_us=0.0, lateness_max_us=0.0, overruns=0,
-        compute_p99_us=0.0,
-    )  # fmt: skip
-    return Status(
-        rig="demo", server_version="0.3.0", state=state, faults=[], params={}, seq=seq,
-        uptime_s=seq * 0.001, loop_last_second=timing, loop_since_start=timing,
-        realtime={}, drivers={"kind": "simulated"}, telemetry_dropped=0, consoles=1,
-        deadman_timeout_s=None,
-    )  # fmt: skip
-
-
-def write_session(path: Path, ticks: int = TICKS, *, sync_every: int = 0) -> Path:
-    """A session of `ticks` samples with a start and a marker event and a status per 0.5 s.
-
-    `sync_every` closes a chunk every so many samples, so a cut file keeps the earlier ones.
-    """
-    writer = SessionWriter(
-        path, "demo", software_version="0.1.0", server_version="0.3.0", mode="manual",
-        start_params={"kappa": 0.3}, user_mass_kg=85.0,
-    )  # fmt: skip
-    step = sync_every or ticks
-    for first in range(0, ticks, step):
-        writer.add_samples([sample(seq) for seq in range(first, min(first + step, ticks))])
-        for seq in range(first, min(first + step, ticks), 500):
-            writer.add_status(status(seq))
-        for event in (START, MARKER):
-            if first <= event.seq < first + step:
-                writer.add_event(event)
-        if sync_every:
-            writer.sync()
-    writer.close("stopped")
-    return path
-
-
-# --- the clock, pure ----------------------------------------------------------------------
-
-TIMES = [seq * 0.001 for seq in range(TICKS)]
-
-
-def test_nothing_is_due_while_paused() -> None:
-    clock = ReplayClock(TIMES)
-    assert not clock.playing
-    assert list(clock.take_due(1e6)) == []
-    assert clock.wake_at(1e6) is None
-    assert clock.playhead_s(1e6) == 0.0
-
-
-def test_ticks_fall_due_at_their_deadlines_and_a_late_wake_catches_up() -> None:
-    clock = ReplayClock(TIMES)
-    clock.play(100.0)
-    assert list(clock.take_due(100.0)) == [0]
-    assert list(clock.take_due(100.0005)) == []
-    assert clock.wake_at(100.0005) == pytest.approx(100.001)
-    assert list(clock.take_due(100.001)) == [1]
-    assert list(clock.take_due(100.0105)) == list(range(2, 11))  # late: all at once
-    assert clock.wake_at(100.0105) == pytest.approx(100.011)  # deadlines do not slip
-    assert list(clock.take_due(100.5, limit=100)) == list(range(11, 111))
-    assert clock.wake_at(100.5) == pytest.approx(100.111)
-
-
-def test_speed_scales_the_deadlines_and_keeps_the_playhead() -> None:
-    clock = ReplayClock(TIMES, speed=4.0)
-    clock.play(0.0)
-    assert list(clock.take_due(0.001)) == [0, 1, 2, 3, 4]
-    assert clock.wake_at(0.001) == pytest.approx(0.00125)
-    clock.set_speed(0.5, 0.1)
-    assert clock.playhead_s(0.1) == pytest.approx(0.4)
-    assert clock.playhead_s(0.3) == pytest.approx(0.5)
-    with pytest.raises(ValueError, match="speed"):
-        clock.set_speed(20.0, 0.3)
-    assert clock.speed == 0.5
-
-
-def test_pause_holds_the_playhead_and_play_goes_on_from_it() -> None:
-    clock = ReplayClock(TIMES)
-    clock.play(0.0)
-    assert list(clock.take_due(0.0101)) == list(range(11))
-    clock.pause(0.0101)
-    assert clock.playhead_s(50.0) == pytest.approx(0.0101)
-    assert list(clock.take_due(50.0)) == []
-    clock.play(60.0)
-    assert clock.wake_at(60.0) == pytest.approx(60.0009)
-    assert list(clock.take_due(60.0009)) == [11]
-
-
-def test_seek_makes_the_seek_tick_the_next_one_published() -> None:
-    clock = ReplayClock(TIMES)
-    assert clock.seek(1.5, 10.0) == 1500
-    assert clock.playhead_s(10.0) == 1.5
-    assert list(clock.take_due(11.0)) == []  # paused: nothing until play
-    clock.play(12.0)
-    assert list(clock.take_due(12.0)) == [1500]
-    assert clock.seek(0.0105, 12.0) == 11  # between ticks: the next one
-    assert list(clock.take_due(12.0)) == [11]
-    assert clock.seek(2.999, 13.0) == 2999
-
-
-@pytest.mark.parametrize("t_s", [-0.5, 3.5, math.nan, math.inf])
-def test_seek_outside_the_file_is_refused_naming_t_s(t_s: float) -> None:
-    clock = ReplayClock(TIMES)
-    with pytest.raises(ValueError, match="t_s") as error:
-        clock.seek(t_s, 0.0)
-    assert "t_s" in clock.seek_problem(t_s)
-    assert str(error.value) == clock.seek_problem(t_s)
-    assert clock.next_index == 0
-
-
-def test_the_end_pauses_there_and_play_starts_again() -> None:
-    clock = ReplayClock(TIMES[:5])
-    clock.play(0.0)
-    assert list(clock.take_due(1.0)) == [0, 1, 2, 3, 4]
-    finished_at_end = clock.finished
-    clock.pause(1.0)
-    assert (finished_at_end, clock.finished) == (True, False)
-    assert clock.playhead_s(1.0) == pytest.approx(0.004)
-    clock.play(2.0)
-    assert list(clock.take_due(2.0)) == [0]
-
-
-def test_a_clock_needs_samples_and_a_speed_in_range() -> None:
-    with pytest.raises(ValueError, match="sample"):
-        ReplayClock([])
-    with pytest.raises(ValueError, match="speed"):
-        ReplayClock(TIMES, speed=0.01)
-
-
-@given(
-    speed=st.floats(0.1, 10.0),
-    steps=st.lists(st.floats(0.0, 0.05), min_size=1, max_size=60),
-)
-def test_every_tick_is_taken_once_in_order_and_never_early(
-    speed: float, steps: list[float]
-) -> None:
-    times = TIMES[:200]
-    clock = ReplayClock(times, speed=speed)
-    now = 1000.0
-    clock.play(now)
-    taken: list[int] = []
-    for step in [*steps, 1e3]:
-        now += step
-        due = list(clock.take_due(now))
-        assert all(times[index] <= clock.playhead_s(now) + 1e-9 for index in due)
-        taken.extend(due)
-        wake = clock.wake_at(now)
-        assert wake is None or wake > now - 1e-9  # nothing due is left behind
-    assert taken == list(range(len(times)))
-
-
-# --- the controls, pure ---------------------------------------------------------------------
-
-
-def _payload(value: object) -> bytes:
-    return json.dumps(value).encode()  # NaN and Infinity as Python writes them
-
-
-@pytest.mark.parametrize(
-    ("payload", "problem"),
-    [
-        (b"{not json", "payload is not valid JSON"),
-        (b"\xff\xfe", "payload is not valid JSON"),
-        (_payload([1, 2]), 'payload must be {"command": "<name>", ...}'),
-        (_payload({"speed": 2}), 'payload must be {"command": "<name>", ...}'),
-        (_payload({"command": "jump"}), "unknown command 'jump' (play, pause, speed, seek"),
-        (_payload({"command": "speed"}), "speed: missing"),
-        (_payload({"command": "speed", "speed": math.nan}), "speed: must be finite, got nan"),
-        (_payload({"command": "speed", "speed": math.inf}), "speed: must be finite, got inf"),
-        (_payload({"command": "speed", "speed": 20}), "speed: 20 is outside [0.1, 10]"),
-        (_payload({"command": "speed", "speed": 0.05}), "speed: 0.05 is outside [0.1, 10]"),
-        (_payload({"command": "speed", "speed": "fast"}), "speed: must be a number, got str"),
-        (_payload({"command": "speed", "speed": True}), "speed: must be a number, got bool"),
-        (_payload({"command": "seek"}), "t_s: missing"),
-        (_payload({"command": "seek", "t_s": 99}), "t_s: 99 is outside [0, 2.999] s"),
-        (_payload({"command": "seek", "t_s": -math.inf}), "t_s: must be finite, got -inf"),
-    ],
-)
-def test_bad_controls_are_refused_naming_the_problem(payload: bytes, problem: str) -> None:
-    answer = parse_control(payload, ReplayClock(TIMES))
-    assert isinstance(answer, str)
-    assert answer.startswith(problem)
-
-
-@pytest.mark.parametrize(
-    ("payload", "control"),
-    [
-        (None, Control("position")),
-        (b"", Control("position")),
-        (_payload({"command": "position"}), Control("position")),
-        (_payload({"command": "play"}), Control("play")),
-        (_payload({"command": "pause", "extra": 1}), Control("pause")),
-        (_payload({"command": "speed", "speed": 2}), Control("speed", 2.0)),
-        (_payload({"command": "seek", "t_s": 2.999}), Control("seek", 2.999)),
-    ],
-)
-def test_good_controls_decode(payload: bytes | None, control: Control) -> None:
-    assert parse_control(payload, ReplayClock(TIMES)) == control
-
-
-# --- what the replay publishes as status, pure ----------------------------------------------
-
-
-def _info() -> ReplayInfo:
-    return ReplayInfo(
-        file="x.mcap", position_s=0.0, start_t_s=0.0, end_t_s=2.999, duration_s=2.999,
-        speed=1.0, playing=True, markers=[],
-    )  # fmt: skip
-
-
-def test_the_status_is_the_recorded_one_nearest_before_renamed() -> None:
-    session = Session(
-        Path("x.mcap"),
-        rig="demo",
-        samples=[sample(seq) for seq in range(2000)],
-        statuses=[status(0, "idle"), status(500), status(1000, "estop")],
-    )
-    recording = Recording(session)
-    assert recording.status_at(0, "replay", _info()).state == "idle"
-    at = recording.status_at(999, "replay", _info())
-    assert (at.rig, at.state, at.seq, at.replay) == ("replay", "running", 999, _info())
-    assert at.consoles == 1  # the rest as recorded
-    assert recording.status_at(1999, "replay", _info()).state == "estop"
-    session.statuses = [status(500)]
-    assert Recording(session).status_at(10, "replay", _info()).seq == 10  # the first one
-
-
-def test_a_file_without_statuses_gets_a_minimal_status_from_its_events() -> None:
-    kappa = {"kappa": ParamInfo(value=0.3, unit="", min=0.0, max=1.0)}
-    session = Session(
-        Path("x.mcap"),
-        rig="demo",
-        samples=[sample(seq) for seq in range(2000)],
-        events=[MARKER, START],  # file order need not be seq order
-        params=[ParamSet(seq=0, params=kappa)],
-    )
-    recording = Recording(session)
-    assert recording.status_at(50, "replay", _info()).state == "idle"
-    late = recording.status_at(1600, "replay", _info())
-    assert (late.state, late.rig, late.seq, late.params) == ("running", "replay", 1600, kappa)
-    assert late.replay == _info()
-    assert recording.markers == [(1.5, "trial 3")]
-    assert recording.first_event_from(0) == 0
-    assert recording.first_event_from(101) == 1  # START went out with tick 100
-    assert recording.first_event_from(1500) == 1  # MARKER goes out with tick 1500
-
-
-def test_a_session_without_telemetry_cannot_be_replayed() -> None:
-    with pytest.raises(ValueError, match="no telemetry"):
-        Recording(Session(Path("empty.mcap")))
-
-
-# --- on the bus -------------------------------------------------------------------------------
 
 
 @dataclass
@@ -388,7 +105,7 @@ class Client:
     listener: Listener
 
     def control(self, request: object, key: str | None = None) -> dict[str, object]:
-        body = request if isinstance(request, bytes) else _payload(request)
+        body = request if isinstance(request, bytes) else json.dumps(request).encode()
         for reply in self.session.get(key or self.keys.replay, payload=body, timeout=10.0):
             assert reply.ok is not None
             answer = json.loads(reply.ok.payload.to_bytes())
