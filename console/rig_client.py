@@ -186,7 +186,6 @@ class RigClient:
             self.window.extend(samples)
             self.latest = samples[-1]
             self.latest_received_s = time.monotonic()
-            self.server_alive = True
 
     def _on_status(self, generation: int, sample: zenoh.Sample) -> None:
         try:
