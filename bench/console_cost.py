@@ -44,7 +44,7 @@ from playwright.sync_api import WebSocket, sync_playwright
 from bench.server_loop import free_port
 from bench.stats import Percentiles
 from bench.viser_frames import FrameReader
-from biartic.bus import RigKeys, zenoh_config
+from contract.bus import RigKeys, zenoh_config
 
 RIG = "benchconsole"
 DURATION_S = 60.0

@@ -24,7 +24,7 @@ from pathlib import Path
 import zenoh
 
 from bench.server_loop import free_port, stop_process
-from biartic.bus import RigKeys, zenoh_config
+from contract.bus import RigKeys, zenoh_config
 from recordings.session_reader import read_session
 
 RIG = "benchrec"

@@ -27,8 +27,8 @@ import zenoh
 
 from bench.stats import Percentiles
 from bench.telemetry_watch import StatusWatch, TelemetryWatch
-from biartic.bus import RigKeys, zenoh_config
-from biartic.messages import LoopTiming, Status
+from contract.bus import RigKeys, zenoh_config
+from contract.messages import LoopTiming, Status
 
 RIG = "bench"
 DURATION_S = 300.0

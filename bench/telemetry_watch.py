@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import msgspec
 import zenoh
 
-from biartic.messages import LoopTiming, Status
+from contract.messages import LoopTiming, Status
 
 
 class _Stamp(msgspec.Struct, frozen=True):

@@ -29,8 +29,6 @@ from dataclasses import dataclass, field
 
 import viser
 
-from biartic.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
-from biartic.messages import RecorderStatus, Status
 from console.leg_scene import LegScene, side_view
 from console.operator_controls import OperatorControls
 from console.plots import Plots
@@ -38,6 +36,8 @@ from console.replay_panel import ReplayPanel
 from console.rig_client import RigClient
 from console.rig_list import LiveRigs, RigPicker, rig_choices
 from console.status_view import details_markdown, events_markdown, status_html, status_view
+from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+from contract.messages import RecorderStatus, Status
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 _SCENE_PERIOD_S = 1.0 / 25.0

@@ -16,7 +16,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from biartic.bus import DEFAULT_RIG, check_rig_name
+from contract.bus import DEFAULT_RIG, check_rig_name
 
 PIN_MIN_CHARS = 4
 

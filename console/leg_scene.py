@@ -48,7 +48,6 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from biartic.messages import TelemetrySample
 from console.leg_geometry import (
     _ALUMINIUM,
     _ANKLE_AT_STOP,
@@ -105,6 +104,7 @@ from console.leg_geometry import (
     side_view_position,
     torque_arc,
 )
+from contract.messages import TelemetrySample
 
 
 def _box_mesh(

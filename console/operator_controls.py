@@ -19,9 +19,9 @@ from typing import Any
 
 import viser
 
-from biartic.messages import RecorderStatus, Status
 from console.rig_client import RigClient
 from console.status_view import error_markdown
+from contract.messages import RecorderStatus, Status
 
 SLIDERS: tuple[tuple[str, str, float, float, float], ...] = (
     ("kappa", "Allocation κ", 0.0, 1.0, 0.01),

@@ -13,7 +13,7 @@ import threading
 import numpy as np
 from numpy.typing import NDArray
 
-from biartic.messages import TelemetrySample
+from contract.messages import TelemetrySample
 
 PLOTTED_FIELDS: tuple[str, ...] = (
     "t_s",

@@ -19,9 +19,9 @@ from typing import Any
 
 import viser
 
-from biartic.messages import ReplayInfo
 from console.rig_client import RigClient
 from console.status_view import error_markdown, position_line
+from contract.messages import ReplayInfo
 
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0, 10.0)
 """The speeds offered, times real time; the replay takes 0.1 to 10."""

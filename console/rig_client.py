@@ -27,8 +27,9 @@ from functools import partial
 import msgspec
 import zenoh
 
-from biartic.bus import RigKeys, zenoh_config
-from biartic.messages import (
+from console.plot_buffer import RollingColumns
+from contract.bus import RigKeys, zenoh_config
+from contract.messages import (
     Event,
     RecorderStatus,
     Reply,
@@ -36,7 +37,6 @@ from biartic.messages import (
     TelemetrySample,
     decode_telemetry,
 )
-from console.plot_buffer import RollingColumns
 
 _QUERY_TIMEOUT_S = 2.0
 _HEARTBEAT_PERIOD_S = 0.25

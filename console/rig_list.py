@@ -19,8 +19,8 @@ from typing import Any
 import viser
 import zenoh
 
-from biartic.bus import ALL_SERVERS, rig_of_alive_key
 from console.status_view import error_markdown
+from contract.bus import ALL_SERVERS, rig_of_alive_key
 
 
 def rig_choices(live: Iterable[str], current: str) -> tuple[str, ...]:

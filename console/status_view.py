@@ -12,7 +12,7 @@ from __future__ import annotations
 import html
 from dataclasses import dataclass
 
-from biartic.messages import Event, RecorderStatus, ReplayInfo, Status, TelemetrySample
+from contract.messages import Event, RecorderStatus, ReplayInfo, Status, TelemetrySample
 
 STALE_AFTER_S = 0.5
 """No telemetry for this long: the page says the data is stale."""

@@ -37,7 +37,7 @@ import json
 
 import msgspec
 
-from biartic.messages import Event, ParamInfo, Status, TelemetrySample
+from contract.messages import Event, ParamInfo, Status, TelemetrySample
 
 PROFILE = "biartic"
 SCHEMA_ENCODING = "jsonschema"

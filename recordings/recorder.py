@@ -32,8 +32,8 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from biartic.bus import ANY_LOOPBACK_PORT, SERVER_VERSION, RigKeys, zenoh_config
-from biartic.messages import (
+from contract.bus import ANY_LOOPBACK_PORT, SERVER_VERSION, RigKeys, zenoh_config
+from contract.messages import (
     Event,
     ParamInfo,
     RecorderStatus,
@@ -100,7 +100,7 @@ class Recorder:
         """A session of this run failed: wait for the next start (or Record) to try again."""
         self._newest: SessionWriter | None = None
         """The open session's writer, or the last one's (its counts stay after closing)."""
-        # a listener of its own lets the consoles reach it (biartic.bus.ANY_LOOPBACK_PORT)
+        # a listener of its own lets the consoles reach it (contract.bus.ANY_LOOPBACK_PORT)
         self._session = zenoh.open(
             zenoh_config(listen=[ANY_LOOPBACK_PORT], connect=list(options.connect))
         )

@@ -26,8 +26,8 @@ from types import TracebackType
 import msgspec
 import zenoh
 
-from biartic.bus import TELEMETRY_BATCH_TICKS, RigKeys, zenoh_config
-from biartic.messages import ReplayInfo, ReplayReply, Reply, TelemetrySample
+from contract.bus import TELEMETRY_BATCH_TICKS, RigKeys, zenoh_config
+from contract.messages import ReplayInfo, ReplayReply, Reply, TelemetrySample
 from recordings.replay_clock import Control, ReplayClock, parse_control
 from recordings.replay_recording import Recording
 

@@ -15,7 +15,7 @@ from bisect import bisect_right
 
 import msgspec
 
-from biartic.messages import LoopTiming, ParamInfo, ReplayInfo, Status
+from contract.messages import LoopTiming, ParamInfo, ReplayInfo, Status
 from recordings.format import SESSION_METADATA
 from recordings.session_reader import Session
 

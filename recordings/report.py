@@ -1,6 +1,6 @@
 """A session file's stride report: its telemetry's metrics, written as tables and plots.
 
-`analyse` runs `stride_metrics` (biartic/metrics.py, the one implementation that
+`analyse` runs `stride_metrics` (contract/metrics.py, the one implementation that
 `biartic simulate` uses too) on the telemetry of a `Session` read by
 `recordings.session_reader.read_session`. A file has no ground truth, so swing is told
 from telemetry alone, gait_phase >= the `toe_off_phase` of the file's `biartic.session`
@@ -22,7 +22,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from biartic.metrics import (
+from contract.metrics import (
     StrideMetrics,
     StrideRow,
     TelemetryColumns,

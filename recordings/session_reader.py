@@ -32,7 +32,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader
 
-from biartic.messages import Event, Status, TelemetrySample, decode_telemetry
+from contract.messages import Event, Status, TelemetrySample, decode_telemetry
 from recordings.format import CHANNELS, DESIGN_ATTACHMENT, PROFILE, ParamSet
 
 

@@ -22,7 +22,7 @@ from typing import IO
 import msgspec
 from mcap.writer import CompressionType, Writer
 
-from biartic.messages import Event, Status, TelemetrySample
+from contract.messages import Event, Status, TelemetrySample
 from recordings.format import (
     CHANNELS,
     DESIGN_ATTACHMENT,

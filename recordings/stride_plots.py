@@ -23,8 +23,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from biartic.messages import TelemetrySample
-from biartic.metrics import StrideMetrics, StrideRow, TelemetryColumns
+from contract.messages import TelemetrySample
+from contract.metrics import StrideMetrics, StrideRow, TelemetryColumns
 
 FloatArray = NDArray[np.float64]
 

@@ -27,8 +27,8 @@ from types import FrameType
 import msgspec
 import zenoh
 
-from biartic.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
-from biartic.messages import Event, Reply, Status
+from contract.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
+from contract.messages import Event, Reply, Status
 from drivers.sim.faults import InjectedFault
 from server.loop_process import run_loop_process
 from server.loop_stats import LoopStats

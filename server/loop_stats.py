@@ -14,7 +14,7 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
-from biartic.messages import LoopTiming
+from contract.messages import LoopTiming
 
 _BINS = 100_000
 

@@ -13,7 +13,7 @@ import json
 import math
 from dataclasses import dataclass
 
-from biartic.messages import ParamInfo
+from contract.messages import ParamInfo
 from server.stack import CONTROL_PARAM_RANGES, ControlParams
 
 

@@ -22,7 +22,7 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
-from biartic.bus import check_rig_name
+from contract.bus import check_rig_name
 from server.params import ParamUpdateError, apply_update
 from server.rig_loop import RigSpec
 from server.safety import SafetyLimits

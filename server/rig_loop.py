@@ -25,7 +25,7 @@ from enum import StrEnum
 
 import msgspec
 
-from biartic.messages import Event, TelemetrySample
+from contract.messages import Event, TelemetrySample
 from drivers.interfaces import DriverNotAnsweringError
 from drivers.sim.faults import FaultyDevices, InjectedFault
 from drivers.sim.rig import SimRigConfig, SimulatedRig

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from biartic.messages import TelemetrySample
-from biartic.metrics import (
+from contract.messages import TelemetrySample
+from contract.metrics import (
     StrideMetrics,
     TelemetryColumns,
     TruthColumns,

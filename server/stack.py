@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Protocol
 
-from biartic.messages import TelemetrySample
+from contract.messages import TelemetrySample
 from drivers.interfaces import RigDevices
 from drivers.params.ankle_prosthesis import AnkleProsthesisParams
 from drivers.params.bowden_actuator import BowdenActuatorParams

@@ -18,7 +18,7 @@ import os
 import msgspec
 import zenoh
 
-from biartic.bus import TELEMETRY_BATCH_TICKS
+from contract.bus import TELEMETRY_BATCH_TICKS
 from server.loop_stats import LoopStats
 from server.telemetry_ring import COMPUTE_COLUMN, LATENESS_COLUMN, TelemetryRing, samples_of_rows
 

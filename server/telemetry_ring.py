@@ -19,7 +19,7 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
-from biartic.messages import TelemetrySample
+from contract.messages import TelemetrySample
 
 SAMPLE_FIELDS: tuple[str, ...] = TelemetrySample.__struct_fields__
 _INT_FIELDS = frozenset({"seq", "tick_monotonic_ns"})

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from biartic.bus import RigKeys, zenoh_config
+from contract.bus import RigKeys, zenoh_config
 from tests.process_helpers import wait_until
 
 START_TIMEOUT_S = 60.0

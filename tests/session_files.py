@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from biartic.messages import Event, LoopTiming, ParamInfo, Status, TelemetrySample
+from contract.messages import Event, LoopTiming, ParamInfo, Status, TelemetrySample
 from recordings.session_writer import SessionWriter
 
 TIMING = LoopTiming(

@@ -1,7 +1,7 @@
 """Dependencies point one way (STYLE.md, item 5), checked on the import statements.
 
 drivers imports nothing of the project; server may use drivers and the message contract
-(biartic.messages, biartic.metrics); console and recordings are bus clients that know only
+(contract.messages, contract.metrics); console and recordings are bus clients that know only
 that contract. Every import in every .py file is found with `ast`, including imports inside
 functions and under `if TYPE_CHECKING:`, relative imports, and string-literal
 `importlib.import_module(...)` calls.
@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PROJECT = ("biartic", "bench", "console", "drivers", "recordings", "server", "tools")
-CONTRACT = ("biartic.messages", "biartic.metrics", "biartic.bus")
+PROJECT = ("biartic", "bench", "console", "contract", "drivers", "recordings", "server", "tools")
+CONTRACT = ("contract",)
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,7 @@ class Rule:
 
 
 RULES = (
+    Rule("contract", allowed=()),
     Rule("drivers", allowed=()),
     Rule("server", allowed=("drivers", *CONTRACT)),
     Rule("console", allowed=CONTRACT),
@@ -106,7 +107,7 @@ def violations(rule: Rule, found: list[Import]) -> list[str]:
         target = _project_module(imp.module)
         if target is None or _is_within(target, rule.package):
             continue
-        # `from biartic import messages` yields biartic.messages; a bare `import biartic`
+        # `from contract import messages` yields contract.messages; a bare `import biartic`
         # would run biartic/__init__ and so is not part of the contract either
         if not any(_is_within(target, allowed) for allowed in rule.allowed):
             bad.append(f"{imp.file.relative_to(ROOT)}:{imp.line}: imports {imp.module}")
@@ -153,7 +154,8 @@ CHECKER_CASES = [
     ("server/x.py", "from biartic import cli\n", "biartic.cli"),
     ("console/x.py", "from drivers.interfaces import ImuSample\n", "drivers.interfaces.ImuSample"),
     ("console/x.py", "import server\n", "server"),
-    ("recordings/x.py", "from biartic import report\n", "biartic.report"),
+    ("recordings/x.py", "from biartic import cli\n", "biartic.cli"),
+    ("contract/x.py", "from server import params\n", "server.params"),
 ]
 
 
@@ -180,11 +182,11 @@ def test_checker_reports_file_line_and_import(relative: str, source: str, module
         ("drivers/sim/x.py", "from drivers.interfaces import MotorDrive\nimport numpy\n"),
         ("drivers/sim/x.py", "from . import devices\nfrom ..params import shank_imu\n"),
         ("server/x.py", "from drivers.sim.rig import SimulatedRig\n"),
-        ("server/x.py", "from biartic.messages import TelemetrySample\nimport control\n"),
-        ("server/x.py", "from biartic import metrics\n"),
+        ("server/x.py", "from contract.messages import TelemetrySample\nimport control\n"),
+        ("server/x.py", "from contract import metrics\n"),
         ("server/control/x.py", "from ..normative import curves\nfrom .design import zoh\n"),
-        ("console/x.py", "from biartic.messages import TelemetrySample\nimport msgspec\n"),
-        ("recordings/x.py", "import biartic.metrics\nfrom . import writer\n"),
+        ("console/x.py", "from contract.messages import TelemetrySample\nimport msgspec\n"),
+        ("recordings/x.py", "import contract.metrics\nfrom . import writer\n"),
     ],
 )
 def test_checker_accepts_allowed_imports(relative: str, source: str) -> None:

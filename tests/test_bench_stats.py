@@ -22,7 +22,7 @@ from bench.report_realtime import disturbances, realtime_lines, target_lines
 from bench.server_loop import ServerLoopResult
 from bench.stats import Percentiles
 from bench.telemetry_watch import SeqGaps
-from biartic.messages import LoopTiming
+from contract.messages import LoopTiming
 
 lateness_lists_ns = st.lists(st.integers(min_value=-10_000, max_value=10**9), min_size=1)
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from biartic.bus import zenoh_config
+from contract.bus import zenoh_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = ROOT / "examples" / "bus_client.py"

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from biartic.bus import RigKeys, zenoh_config
+from contract.bus import RigKeys, zenoh_config
 from tests.bus_helpers import Collector, free_port
 from tests.process_helpers import START_TIMEOUT_S, stop_process, wait_http, wait_until
 

@@ -33,18 +33,18 @@ import zenoh
 from playwright.sync_api import Browser, Locator, Page, WebSocket, expect, sync_playwright
 
 from bench.viser_frames import decode_frame
-from biartic.bus import RigKeys, zenoh_config
-from biartic.messages import (
+from console.replay_panel import NO_MARKERS, marker_options, markers_markdown, speed_options
+from console.rig_client import events_up_to, is_discontinuity
+from console.rig_list import rig_choices
+from console.status_view import REPLAY_LOOK, details_markdown, status_view
+from contract.bus import RigKeys, zenoh_config
+from contract.messages import (
     Event,
     ReplayInfo,
     Status,
     TelemetrySample,
     decode_telemetry,
 )
-from console.replay_panel import NO_MARKERS, marker_options, markers_markdown, speed_options
-from console.rig_client import events_up_to, is_discontinuity
-from console.rig_list import rig_choices
-from console.status_view import REPLAY_LOOK, details_markdown, status_view
 from recordings.session_reader import read_session
 from tests.bus_helpers import free_port
 from tests.process_helpers import START_TIMEOUT_S, stop_process, wait_until

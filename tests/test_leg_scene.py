@@ -17,7 +17,6 @@ import pytest
 import viser
 import viser.transforms as tf
 
-from biartic.messages import TelemetrySample
 from console.leg_geometry import (
     ANKLE_HEIGHT_M,
     BELT_LENGTH_M,
@@ -39,6 +38,7 @@ from console.leg_geometry import (
 from console.leg_scene import (
     LegScene,
 )
+from contract.messages import TelemetrySample
 
 NAN = float("nan")
 Vec = npt.NDArray[np.float64]

@@ -1,4 +1,4 @@
-"""Stride metrics (biartic.metrics) on synthetic telemetry with known errors and touchdowns."""
+"""Stride metrics (contract.metrics) on synthetic telemetry with known errors and touchdowns."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from biartic.messages import TelemetrySample
-from biartic.metrics import (
+from contract.messages import TelemetrySample
+from contract.metrics import (
     TelemetryColumns,
     TruthColumns,
     columns_from_samples,

@@ -53,8 +53,8 @@ def test_decimation_keeps_the_extremes(values: list[float], buckets: int) -> Non
 def test_rolling_columns_keep_the_newest_samples_in_order_across_the_wrap() -> None:
     import msgspec  # noqa: PLC0415
 
-    from biartic.messages import TelemetrySample  # noqa: PLC0415
     from console.plot_buffer import RollingColumns  # noqa: PLC0415
+    from contract.messages import TelemetrySample  # noqa: PLC0415
 
     base = dict.fromkeys(TelemetrySample.__struct_fields__, 0.0) | {"touchdown": False}
     template = msgspec.convert(base | {"seq": 0, "tick_monotonic_ns": 0}, TelemetrySample)

@@ -23,9 +23,9 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from biartic.bus import RigKeys, zenoh_config
-from biartic.messages import TelemetrySample
-from biartic.metrics import columns_from_samples, stride_metrics
+from contract.bus import RigKeys, zenoh_config
+from contract.messages import TelemetrySample
+from contract.metrics import columns_from_samples, stride_metrics
 from recordings.format import CHANNELS, DESIGN_ATTACHMENT, SESSION_METADATA
 from recordings.session_reader import read_session
 from tests.bus_helpers import Collector, ServerClient, free_port, running_server

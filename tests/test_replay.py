@@ -24,9 +24,9 @@ import pytest
 import zenoh
 from mcap.writer import Writer
 
-from biartic.bus import RigKeys, zenoh_config
 from biartic.cli import main
-from biartic.messages import (
+from contract.bus import RigKeys, zenoh_config
+from contract.messages import (
     Event,
     ReplayInfo,
     Status,

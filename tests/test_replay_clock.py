@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from biartic.messages import (
+from contract.messages import (
     ParamInfo,
     ReplayInfo,
 )

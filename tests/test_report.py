@@ -24,8 +24,8 @@ import pytest
 from mcap.writer import Writer
 
 from biartic.cli import main
-from biartic.messages import TelemetrySample
-from biartic.metrics import columns_from_samples, stride_metrics
+from contract.messages import TelemetrySample
+from contract.metrics import columns_from_samples, stride_metrics
 from recordings.format import SESSION_METADATA
 from recordings.report import DEFAULT_TOE_OFF_PHASE
 from recordings.session_reader import read_session

@@ -12,7 +12,7 @@ import math
 
 import pytest
 
-from biartic.messages import Event, TelemetrySample
+from contract.messages import Event, TelemetrySample
 from drivers.sim.faults import InjectedFault
 from server.clock import Tick
 from server.rig_loop import RigLoop, RigSpec, RigState

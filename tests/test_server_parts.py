@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from biartic.messages import TelemetrySample
+from contract.messages import TelemetrySample
 from server.loop_stats import LoopStats
 from server.params import PARAM_SPECS, ParamUpdateError, apply_update, decode_update
 from server.realtime import CPU_LATENCY_DEVICE, DeadlineClock

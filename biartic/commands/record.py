@@ -19,8 +19,8 @@ from types import FrameType
 
 import zenoh
 
-from biartic.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 from biartic.commands.arguments import Subparsers
+from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 
 DEFAULT_DIRECTORY = Path("sessions")
 

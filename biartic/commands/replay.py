@@ -21,8 +21,8 @@ from types import FrameType
 
 import zenoh
 
-from biartic.bus import ANY_LOOPBACK_PORT, DEFAULT_ENDPOINT, check_rig_name
 from biartic.commands.arguments import Subparsers, finite_float
+from contract.bus import ANY_LOOPBACK_PORT, DEFAULT_ENDPOINT, check_rig_name
 from recordings.replay import DEFAULT_REPLAY_RIG, Replay, ReplayOptions, RigTakenError
 from recordings.replay_clock import SPEED_MAX, SPEED_MIN
 from recordings.replay_recording import Recording

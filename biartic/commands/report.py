@@ -3,10 +3,10 @@
     biartic report FILE [--out DIR] [--warmup-strides N]
 
 Reads the file with `recordings.session_reader.read_session` (progress on stderr),
-analyses it with `recordings.report` (the metrics of `biartic.metrics`, as `biartic
+analyses it with `recordings.report` (the metrics of `contract.metrics`, as `biartic
 simulate` reports them) and writes metrics.json, strides.csv, kappa_blocks.csv and the
 stride profiles into DIR (default `<FILE stem>_report/` next to FILE). stdout carries
-the text report of `biartic.report` and the paths written. A file cut short gets a
+the text report of `contract.report` and the paths written. A file cut short gets a
 warning and is analysed up to the cut; a missing, foreign or corrupt file exits 2 with
 one line naming the file and the problem.
 Dataflow position: entry point at the end of a recording's life.
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from biartic.commands.arguments import Subparsers, whole_number
 from biartic.commands.simulate import Progress
-from biartic.report import report_lines
+from contract.report import report_lines
 from recordings.report import (
     WARMUP_STRIDES,
     SessionReport,

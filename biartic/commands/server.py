@@ -18,8 +18,8 @@ from pathlib import Path
 
 import zenoh
 
-from biartic.bus import DEFAULT_ENDPOINT, check_rig_name
 from biartic.commands.arguments import Subparsers, finite_float
+from contract.bus import DEFAULT_ENDPOINT, check_rig_name
 from server.app import ControlServer, LoopProcessError, ServerOptions
 from server.rig_config import RigConfigError, load_rig_config
 from server.rig_loop import RigSpec

@@ -1,7 +1,7 @@
 """`biartic simulate`: walk the simulated rig in closed loop and report stride by stride.
 
 Arguments become a `SimulationConfig` (whose ranges are the only ones), the run is
-`server.simulate.run_simulation`, the report `biartic.report`. stdout carries only the
+`server.simulate.run_simulation`, the report `contract.report`. stdout carries only the
 report (or, with `--json`, one JSON object); progress goes to stderr. `--record FILE`
 writes the run's telemetry as a session file (recordings/format.py, mode `simulated`),
 which `biartic report` reads like any recorded session.
@@ -17,9 +17,9 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from biartic.bus import SERVER_VERSION
 from biartic.commands.arguments import Subparsers, finite_float, whole_number
-from biartic.report import report_lines
+from contract.bus import SERVER_VERSION
+from contract.report import report_lines
 from recordings.session_writer import SessionWriter
 from server.normative import ReferenceCurveError
 from server.simulate import (

@@ -17,8 +17,8 @@ import sys
 import threading
 from types import FrameType
 
-from biartic.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 from biartic.commands.arguments import Subparsers
+from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 
 _STOP_TIMEOUT_S = 5.0
 

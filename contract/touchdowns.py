@@ -1,8 +1,8 @@
 """Detected touchdowns against the simulator's true heel strikes.
 
 Only a simulated run has the truth, so this part of the stride metrics stands apart; the
-definitions (window, pairing, offsets) are in `biartic.metrics`. Dataflow position: after
-the loop, beside `biartic.metrics`.
+definitions (window, pairing, offsets) are in `contract.metrics`. Dataflow position: after
+the loop, beside `contract.metrics`.
 """
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
-from biartic.columns import FloatArray, TruthColumns
+from contract.columns import FloatArray, TruthColumns
 
 
 class TouchdownSummary(msgspec.Struct, frozen=True, kw_only=True):
-    """Detected touchdowns against the true heel strikes, as defined in biartic.metrics."""
+    """Detected touchdowns against the true heel strikes, as defined in contract.metrics."""
 
     true_strides: int
     detected_touchdowns: int

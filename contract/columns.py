@@ -2,7 +2,7 @@
 
 Built once after a run (live samples or a decoded recording) so that metrics are array
 operations rather than per-sample loops; the simulator's ground truth comes in the same
-shape. Dataflow position: after the loop, between the sample stream and `biartic.metrics`.
+shape. Dataflow position: after the loop, between the sample stream and `contract.metrics`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from biartic.messages import TelemetrySample
+from contract.messages import TelemetrySample
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

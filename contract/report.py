@@ -1,12 +1,12 @@
 """The human-readable stride report: per-stride lines, a summary with units, phase errors.
 
 Text only, from a `StrideMetrics` alone, so a simulated run and a recorded file read the
-same. Dataflow position: after `biartic.metrics`, the last step before stdout.
+same. Dataflow position: after `contract.metrics`, the last step before stdout.
 """
 
 from __future__ import annotations
 
-from biartic.metrics import StrideMetrics, TrackingSummary
+from contract.metrics import StrideMetrics, TrackingSummary
 
 
 def _number(value: float | None, digits: int = 1, width: int = 0) -> str:

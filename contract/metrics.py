@@ -48,14 +48,14 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
-from biartic.columns import (
+from contract.columns import (
     BoolArray,
     FloatArray,
     TelemetryColumns,
     TruthColumns,
     columns_from_samples,
 )
-from biartic.touchdowns import TouchdownSummary, heel_strike_t_s, touchdown_summary
+from contract.touchdowns import TouchdownSummary, heel_strike_t_s, touchdown_summary
 
 BOWDEN_WINDOW_FRACTION = 0.5
 BOWDEN_MIN_PEAK_N = 1.0
