@@ -21,11 +21,11 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import StrEnum
 
 import msgspec
 
 from contract.messages import Event, TelemetrySample
+from contract.states import FaultCode, RigState
 from drivers.interfaces import DriverNotAnsweringError
 from drivers.sim.faults import FaultyDevices, InjectedFault
 from drivers.sim.rig import SimRigConfig, SimulatedRig
@@ -36,17 +36,8 @@ from server.control.design_summary import design_dict
 from server.normative import ankle_reference, normative_curves
 from server.params import PARAM_SPECS, params_as_dict
 from server.reference import ReferenceTable
-from server.safety import FaultCode, SafetyGate, SafetyLimits
+from server.safety import SafetyGate, SafetyLimits
 from server.stack import ControllerKind, ControlParams, ControlStack
-
-
-class RigState(StrEnum):
-    IDLE = "idle"
-    RUNNING = "running"
-    STOPPING = "stopping"
-    ESTOP = "estop"
-    FAULT = "fault"
-
 
 COMMANDS = ("start", "stop", "estop", "reset", "marker")
 

@@ -14,23 +14,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import StrEnum
 
+from contract.states import FaultCode
 from drivers.params.ankle_prosthesis import AnkleProsthesisParams
 from server.control.sea_controller import saturate_current
 from server.sensing import SensorFrame
-
-
-class FaultCode(StrEnum):
-    NON_FINITE_SENSOR = "non_finite_sensor"
-    STALE_SENSOR = "stale_sensor"
-    DRIVER_NOT_ANSWERING = "driver_not_answering"
-    OVERRUNS = "overruns"
-    TORQUE_LIMIT = "torque_limit"
-    CABLE_FORCE_LIMIT = "cable_force_limit"
-    ANKLE_RANGE = "ankle_range"
-    DEADMAN = "deadman"
-    INTERNAL = "internal_error"
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,10 +13,11 @@ import math
 import pytest
 
 from contract.messages import Event, TelemetrySample
+from contract.states import FaultCode, RigState
 from drivers.sim.faults import InjectedFault
 from server.clock import Tick
-from server.rig_loop import RigLoop, RigSpec, RigState
-from server.safety import FaultCode, SafetyLimits
+from server.rig_loop import RigLoop, RigSpec
+from server.safety import SafetyLimits
 from server.stack import ControlParams
 
 PERIOD_S = 0.001

@@ -1,0 +1,49 @@
+"""The enumerated words of the contract: rig states, event kinds and fault codes.
+
+Status, events, replies and recordings carry these as strings on the bus (a StrEnum
+encodes as its value), so a client that knows only JSON reads them as before, and a
+typed client decodes them into these enums and learns of an unknown word at once.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class RigState(StrEnum):
+    """The rig's state machine (docs/server.md)."""
+
+    IDLE = "idle"
+    """Currents zero; everything measured and published."""
+    RUNNING = "running"
+    """The controllers drive both actuators; currents fade in after start."""
+    STOPPING = "stopping"
+    """Currents fade to zero over the stop ramp, then idle."""
+    ESTOP = "estop"
+    """Zero current, latched until reset."""
+    FAULT = "fault"
+    """Zero current after a fault, latched until reset."""
+
+
+class EventKind(StrEnum):
+    """What an `Event` reports."""
+
+    STATE = "state"
+    FAULT = "fault"
+    PARAM = "param"
+    MARKER = "marker"
+    COMMAND = "command"
+
+
+class FaultCode(StrEnum):
+    """Why the rig latched a fault; a status's `faults` are `code: detail`."""
+
+    NON_FINITE_SENSOR = "non_finite_sensor"
+    STALE_SENSOR = "stale_sensor"
+    DRIVER_NOT_ANSWERING = "driver_not_answering"
+    OVERRUNS = "overruns"
+    TORQUE_LIMIT = "torque_limit"
+    CABLE_FORCE_LIMIT = "cable_force_limit"
+    ANKLE_RANGE = "ankle_range"
+    DEADMAN = "deadman"
+    INTERNAL = "internal_error"
