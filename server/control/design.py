@@ -10,7 +10,10 @@ Given target bandwidths, the weights are chosen (sec. 4.3) so that
   and force). K_p follows eq. (20).
 Bandwidths are measured on the discretised (1 kHz) closed loops that the controller runs:
 the feedforward model exactly as implemented, the feedback on the ZOH plant with the
-forward-Euler integrator. Dataflow position: offline, before the loop starts.
+forward-Euler integrator. python-control and scipy are imported only when a design is
+computed: importing them takes seconds, and a server that finds its designs in the cache
+(server/control/design_cache.py) never needs them. Dataflow position: offline, before
+the loop starts.
 """
 
 from __future__ import annotations
@@ -20,11 +23,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import control
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
-from scipy.optimize import brentq
 
 from server.control.sea_model import SeaModel
 
@@ -114,6 +114,8 @@ class SeaDesign:
 
 def zoh(A: Matrix, B: Matrix, period_s: float) -> tuple[Matrix, Matrix]:
     """Exact zero-order-hold discretisation of x' = A x + B u."""
+    from scipy.linalg import expm  # noqa: PLC0415 (seconds to import; only when designing)
+
     n, m = A.shape[0], B.shape[1]
     block = np.zeros((n + m, n + m))
     block[:n, :n] = A
@@ -131,6 +133,8 @@ def frequency_gain(Ad: Matrix, Bd: Matrix, Cd: Matrix, period_s: float, f_Hz: fl
 
 def bandwidth_Hz(Ad: Matrix, Bd: Matrix, Cd: Matrix, period_s: float) -> float:
     """First frequency where |H| falls 3 dB below its DC gain."""
+    from scipy.optimize import brentq  # noqa: PLC0415 (seconds to import; only when designing)
+
     level = abs(frequency_gain(Ad, Bd, Cd, period_s, 0.0)) / math.sqrt(2.0)
     nyquist = 0.5 / period_s
     grid = np.geomspace(1e-2, 0.99 * nyquist, 400)
@@ -153,6 +157,8 @@ def bandwidth_Hz(Ad: Matrix, Bd: Matrix, Cd: Matrix, period_s: float) -> float:
 
 def _solve_log(fn: Callable[[float], float], target: float, lo: float, hi: float) -> float:
     """The smallest x in [lo, hi] (log-spaced scan, then bisection) with fn(x) = target."""
+    from scipy.optimize import brentq  # noqa: PLC0415 (seconds to import; only when designing)
+
     xs = np.geomspace(lo, hi, 37)
     values = [fn(float(x)) - target for x in xs]
     for i in range(len(xs) - 1):
@@ -171,6 +177,8 @@ def _solve_log(fn: Callable[[float], float], target: float, lo: float, hi: float
 
 def _lqr_gain(A: Matrix, B: Matrix, Q: Matrix) -> tuple[Matrix, NDArray[np.complex128]]:
     """State feedback u = k^T x (the paper's sign; python-control returns u = -K x)."""
+    import control  # noqa: PLC0415 (seconds to import: scipy.signal, matplotlib)
+
     K, _, poles = control.lqr(A, B, Q, np.eye(1))
     return -np.asarray(K, dtype=np.float64), np.asarray(poles, dtype=np.complex128)
 
