@@ -10,6 +10,7 @@ import dataclasses
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from drivers.sim.backend import SimulatedBackend
 from drivers.sim.rig import SimulatedRig
 from server import simulate
 from server.simulate import SimulationConfig
@@ -25,6 +26,10 @@ def walk_config(kind: ControllerKind) -> SimulationConfig:
 
 @contextmanager
 def simulated_walk(kind: ControllerKind) -> Iterator[tuple[SimulatedRig, ControlStack]]:
-    """The rig and its control stack, started; the rig commands zero current on exit."""
+    """The simulated world and its control stack, started; the rig commands zero current
+    on exit. The benchmarks step the world themselves, to time it apart from the stack."""
     with simulate.simulated_walk(walk_config(kind)) as walk:
-        yield walk.rig, walk.stack
+        backend = walk.backend
+        if not isinstance(backend, SimulatedBackend):
+            raise TypeError(f"the walk runs on {backend.kind}, not the simulator")
+        yield backend.rig, walk.stack

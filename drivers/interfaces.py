@@ -2,16 +2,43 @@
 
 Every device of the rig, simulated or on the CAN bus, implements one of these small
 interfaces. The control stack sees only these readings (SI units, sensor frames) and
-writes only motor currents; it never sees simulator internals. Dataflow position:
-`read sensors` and `write commands` of the server loop.
+writes only motor currents; it never sees simulator internals. Each reading carries the
+time its device sampled it (`time_ns`, on the backend's clock `RigBackend.now_ns`), so
+the server sees the age of every device on its own. A `RigBackend` is one rig's devices
+with their lifecycle; what only a simulator can do is the optional `SimulationControls`.
+Dataflow position: `read sensors` and `write commands` of the server loop.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.params.ankle_prosthesis import AnkleProsthesisParams
+from drivers.params.bowden_actuator import BowdenActuatorParams
+
+__all__ = [
+    "AngleReading",
+    "AngleSensor",
+    "AnkleProsthesisParams",
+    "BowdenActuatorParams",
+    "DriverNotAnsweringError",
+    "ForceReading",
+    "ForceSensor",
+    "Imu",
+    "ImuSample",
+    "MotorDrive",
+    "MotorDriveState",
+    "RigBackend",
+    "RigDevices",
+    "SimulationControls",
+    "SimulationTruth",
+    "WearerGait",
+]
 
 
 class DriverNotAnsweringError(RuntimeError):
@@ -28,6 +55,8 @@ class MotorDriveState:
     """Motor shaft velocity as the drive estimates it from the encoder."""
     current_A: float
     """Measured motor current (after the drive's own current limit)."""
+    time_ns: int = 0
+    """When the drive sampled this, on the backend's clock."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +73,26 @@ class ImuSample:
     """Specific force along the shank's forward axis (sensor frame)."""
     accel_along_shank_m_s2: float
     """Specific force along the shank's long axis, proximal positive (about +9.81 standing)."""
+    time_ns: int = 0
+    """When the IMU sampled this, on the backend's clock."""
+
+
+@dataclass(frozen=True, slots=True)
+class AngleReading:
+    """One reading of an absolute joint encoder."""
+
+    angle_rad: float
+    time_ns: int = 0
+    """When the encoder sampled this, on the backend's clock."""
+
+
+@dataclass(frozen=True, slots=True)
+class ForceReading:
+    """One reading of the load cell."""
+
+    force_N: float
+    time_ns: int = 0
+    """When the load cell sampled this, on the backend's clock."""
 
 
 class MotorDrive(Protocol):
@@ -58,9 +107,14 @@ class MotorDrive(Protocol):
         """The drive's own hardware current limit; commands beyond it are saturated."""
         ...
 
-    def read(self) -> MotorDriveState: ...
+    def read(self) -> MotorDriveState:
+        """The newest sample; never waits for a new one."""
+        ...
 
-    def command_current(self, current_A: float) -> None: ...
+    def command_current(self, current_A: float) -> None:
+        """The current for this cycle. The server calls it once per tick, after every
+        check; a CAN drive puts it on the wire here, so it must not block either."""
+        ...
 
     def __enter__(self) -> Self: ...
 
@@ -75,13 +129,13 @@ class MotorDrive(Protocol):
 class AngleSensor(Protocol):
     """An absolute joint encoder (ankle of the prosthesis, knee of the orthosis)."""
 
-    def read_angle_rad(self) -> float: ...
+    def read(self) -> AngleReading: ...
 
 
 class ForceSensor(Protocol):
     """The load cell at the heel end of the Bowden cable."""
 
-    def read_force_N(self) -> float: ...
+    def read(self) -> ForceReading: ...
 
 
 class Imu(Protocol):
@@ -103,6 +157,146 @@ class RigDevices:
     bowden_force_sensor: ForceSensor
     knee_encoder: AngleSensor
     shank_imu: Imu
-    sample_age_s: Callable[[], float] = lambda: 0.0
-    """Age of the oldest of the devices' newest samples: a CAN driver's time since the
-    last frame of its slowest node. Read once per tick, after the readings."""
+
+
+DEVICE_NAMES = (
+    "ankle_drive",
+    "ankle_encoder",
+    "bowden_drive",
+    "bowden_force_sensor",
+    "knee_encoder",
+    "shank_imu",
+)
+"""The roles of `RigDevices`, in the order the server reads them."""
+
+
+class WearerGait(Protocol):
+    """A normative gait at one speed, on a uniform phase grid: what a simulated wearer
+    walks by. The server's normative curves implement it; the simulator only reads it."""
+
+    @property
+    def stride_time_s(self) -> float: ...
+    @property
+    def toe_off_phase(self) -> float: ...
+    @property
+    def ankle_angle_rad(self) -> NDArray[np.float64]: ...
+    @property
+    def ankle_angle_rad_per_phase(self) -> NDArray[np.float64]: ...
+    @property
+    def ankle_moment_Nm_per_kg(self) -> NDArray[np.float64]: ...
+    @property
+    def knee_angle_rad(self) -> NDArray[np.float64]: ...
+    @property
+    def knee_angle_rad_per_phase(self) -> NDArray[np.float64]: ...
+    @property
+    def thigh_angle_rad(self) -> NDArray[np.float64]: ...
+    @property
+    def thigh_angle_rad_per_phase(self) -> NDArray[np.float64]: ...
+    @property
+    def thigh_angle_rad_per_phase2(self) -> NDArray[np.float64]: ...
+    @property
+    def knee_angle_rad_per_phase2(self) -> NDArray[np.float64]: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SimulationTruth:
+    """What only a simulator knows, for test harnesses and offline reports; never
+    for the controllers."""
+
+    time_s: float
+    stance: bool
+    """The simulated foot is on the ground."""
+    stride_index: int
+    """Touchdowns of the wearer so far."""
+    stride_time_s: float
+    """The wearer's stride time now."""
+    gait_phase: float
+    """The wearer's true phase in its stride, 0 at its touchdown."""
+
+
+class SimulationControls(Protocol):
+    """The capability of a simulated backend: drills and wearer changes.
+
+    The server uses it only when a backend offers it (`RigBackend.simulation`)."""
+
+    @property
+    def faults(self) -> tuple[str, ...]:
+        """The fault drills `inject` accepts; "none" clears the present one."""
+        ...
+
+    def inject(self, fault: str) -> None: ...
+
+    def change_gait(self, gait: WearerGait) -> None:
+        """The wearer walks by another gait (a new speed) from its next stride."""
+        ...
+
+    def set_user_mass(self, mass_kg: float) -> None: ...
+
+    def truth(self) -> SimulationTruth: ...
+
+
+class RigBackend(Protocol):
+    """One rig's devices and their lifecycle: the server's only way to the hardware.
+
+    open -> configure -> calibrate -> enable, then per tick `sync` and the devices'
+    reads and writes, then close. Every step outside the tick may take its time and
+    fails with an error that names the device and the step; nothing in the tick waits.
+    Used as a context manager: leaving it closes, whatever exception ends the block.
+    """
+
+    @property
+    def kind(self) -> str:
+        """ "sim" or "can": what the status reports as the drivers."""
+        ...
+
+    @property
+    def devices(self) -> RigDevices: ...
+
+    @property
+    def ankle(self) -> AnkleProsthesisParams:
+        """The nominal parameters the controllers are designed for."""
+        ...
+
+    @property
+    def bowden(self) -> BowdenActuatorParams: ...
+
+    @property
+    def simulation(self) -> SimulationControls | None:
+        """The simulator's drills and wearer changes; None on hardware."""
+        ...
+
+    def open(self) -> None:
+        """Reach every device (a simulator builds its world)."""
+        ...
+
+    def configure(self) -> None: ...
+
+    def calibrate(self) -> None:
+        """Zero what needs zeroing (a no-op on the simulator)."""
+        ...
+
+    def enable(self) -> None:
+        """Bring every drive to the state in which it takes currents."""
+        ...
+
+    def sync(self, t_s: float) -> None:
+        """At the top of each tick, for the deadline at `t_s` since the loop started:
+        a simulator lets its world run up to it, a CAN backend sends SYNC and drains."""
+        ...
+
+    def now_ns(self) -> int:
+        """The clock of the readings' `time_ns`; their age is `now_ns() - time_ns`."""
+        ...
+
+    def close(self) -> None:
+        """Leave every drive at zero current and release the devices."""
+        ...
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...

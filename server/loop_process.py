@@ -4,10 +4,14 @@ Started by the control server (server/app.py) with the spawn method, so it share
 threads or sockets with the bus process, and it talks to nothing but its parent:
 - telemetry and the loop timing go out through shared memory (server/telemetry_ring.py),
   one row per tick, and a byte on `notify_fd` wakes the publisher;
-- commands, parameter sets and injected faults come in on `inbox` and are handled
+- commands, parameter sets and fault drills come in on `inbox` and are handled
   between ticks; their replies and every event go out on `outbox`;
 - E-STOP and the deadman are counters in the shared header, read at the top of every
   tick, so no queue can delay them.
+The backend is built and brought up here, in the process that owns the hardware. Each
+tick's `t_s` is the time of the deadline it serves (`DeadlineClock.deadline_index`
+times the period), so deadlines skipped after a stall count in it and the gait phase
+keeps the wall clock's time; `seq` stays consecutive.
 Dataflow position: the real-time loop itself.
 """
 
@@ -20,8 +24,7 @@ import time
 from multiprocessing.connection import Connection
 from types import FrameType
 
-from drivers.sim.faults import InjectedFault
-from server.clock import Tick
+from server.clock import deadline_ticks
 from server.realtime import DeadlineClock, RealtimeSetup, configure_realtime
 from server.rig_loop import ParamChange, RigLoop, RigSpec
 from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
@@ -44,18 +47,19 @@ def run_loop_process(
     ring = TelemetryRing(name=ring_name)
     notify_fd = notify.fileno()  # raw bytes on the pipe: a full pipe must never block a tick
     os.set_blocking(notify_fd, False)
-    loop = RigLoop(spec, lambda event: outbox.send(("event", event)))
-    outbox.send(("ready", setup.as_dict(), loop.design()))
+    loop = _bring_up(spec, setup, outbox)
+    if loop is None:
+        ring.close()
+        return
     period = spec.period_s
     clock = DeadlineClock(period)
     estops = ring.requests(ESTOP_REQUESTS)
     deadmen = ring.requests(DEADMAN_REQUESTS)
-    seq = 0
+    ticks = deadline_ticks(clock, period)
     running = True
     try:
         while running:
-            lateness_ns = clock.wait()
-            woke_ns = time.monotonic_ns()
+            tick, lateness_s = next(ticks)
             if ring.requests(ESTOP_REQUESTS) != estops:
                 estops = ring.requests(ESTOP_REQUESTS)
                 loop.command("estop", "requested on the bus")
@@ -64,23 +68,38 @@ def run_loop_process(
                 loop.deadman()
             while inbox.poll():
                 running = _handle(loop, inbox.recv(), outbox)
-            sample = loop.tick(Tick(seq, seq * period, woke_ns), lateness_ns * 1e-9)
-            ring.set_slot(SAMPLE_AGE_NS, int(loop.stack.devices.sample_age_s() * 1e9))
+            sample = loop.tick(tick, lateness_s)
+            ring.set_slot(SAMPLE_AGE_NS, int(loop.oldest_sample_age_s * 1e9))
             if loop.applied_changed:
                 ring.write_applied(loop.applied)
                 loop.applied_changed = False
-            ring.write(sample, lateness_ns, time.monotonic_ns() - woke_ns)
+            ring.write(sample, round(lateness_s * 1e9), time.monotonic_ns() - tick.monotonic_ns)
             try:  # noqa: SIM105 (a bare try costs nothing per tick; suppress() is an object)
                 os.write(notify_fd, b"\x01")
             except BlockingIOError:
                 pass  # the publisher is behind; it reads every new row when it wakes
-            loop.advance_world()
-            seq += 1
     except (EOFError, BrokenPipeError, ConnectionResetError):
         pass  # the parent is gone: stop safely
     finally:
         loop.close()
         ring.close()
+
+
+def _bring_up(spec: RigSpec, setup: RealtimeSetup, outbox: Connection) -> RigLoop | None:
+    """The rig's loop with its backend up, announced as ready with what the backend can
+    do; None, after saying why, when the backend did not come up."""
+    try:
+        loop = RigLoop(spec, lambda event: outbox.send(("event", event)))
+    except Exception as error:  # bring-up failed: say why; no drive was enabled
+        outbox.send(("failed", f"{type(error).__name__}: {error}"))
+        return None
+    simulation = loop.backend.simulation
+    capabilities = {
+        "drivers": loop.backend.kind,
+        "faults": list(simulation.faults) if simulation is not None else None,
+    }
+    outbox.send(("ready", setup.as_dict(), loop.design(), capabilities))
+    return loop
 
 
 def _raise_exit(signum: int, frame: FrameType | None) -> None:
@@ -104,6 +123,10 @@ def _handle(loop: RigLoop, message: object, outbox: Connection) -> bool:
         loop.change_params(change)
         outbox.send(("reply", request_id, True, "", str(loop.state), loop.seq))
     elif kind == "inject":
-        loop.inject(InjectedFault(message[2]), str(message[3]))
-        outbox.send(("reply", request_id, True, "", str(loop.state), loop.seq))
+        try:
+            loop.inject(str(message[2]), str(message[3]))
+        except ValueError as error:
+            outbox.send(("reply", request_id, False, str(error), str(loop.state), loop.seq))
+        else:
+            outbox.send(("reply", request_id, True, "", str(loop.state), loop.seq))
     return True

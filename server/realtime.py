@@ -108,9 +108,14 @@ def hold_cpu_latency_zero() -> None:
 
 
 class DeadlineClock:
-    """wait() returns at each absolute deadline; lateness in ns."""
+    """wait() returns at each absolute deadline; lateness in ns.
 
-    __slots__ = ("_busy_ns", "_next_ns", "_period_ns", "skipped", "start_ns")
+    After a wake-up later than the following deadline, the deadlines missed are skipped,
+    not served late: `deadline_index` then names the newest deadline passed, so the
+    tick's time `deadline_index * period` is the wall clock's, and the lateness that
+    `wait` returns is from the deadline the loop was waiting for."""
+
+    __slots__ = ("_busy_ns", "_next_ns", "_period_ns", "deadline_index", "skipped", "start_ns")
 
     def __init__(self, period_s: float, busy_wait_s: float = 200e-6) -> None:
         self._period_ns = round(period_s * 1e9)
@@ -118,6 +123,8 @@ class DeadlineClock:
         self.start_ns = time.monotonic_ns()
         self._next_ns = self.start_ns
         self.skipped = 0
+        self.deadline_index = -1
+        """The deadline the last wake-up serves, counted from 0 at `start_ns`."""
 
     def wait(self) -> int:
         """Sleep, then spin, until the next deadline; returns how late this wake-up is."""
@@ -130,9 +137,11 @@ class DeadlineClock:
             now = time.monotonic_ns()
         period = self._period_ns
         next_deadline = deadline + period
+        missed = 0
         if now >= next_deadline:  # woke after the following deadline: skip what was missed
             missed = (now - deadline) // period
             self.skipped += missed
             next_deadline = deadline + (missed + 1) * period
+        self.deadline_index += 1 + missed
         self._next_ns = next_deadline
         return now - deadline

@@ -2,7 +2,7 @@
 
     [rig]
     name = "lab-a"           # the <rig> of biartic/<rig>/...
-    drivers = "sim"          # "sim" today; "can" when the CAN drivers land
+    drivers = "sim"          # the backend (drivers/backends.py): "sim"; "can" next
     [params]                 # any of the operator parameters (server/params.py)
     kappa = 0.3
     [safety]                 # any field of server.safety.SafetyLimits
@@ -23,14 +23,13 @@ import tomllib
 from pathlib import Path
 
 from contract.bus import check_rig_name
-from server.params import ParamUpdateError, apply_update
+from drivers.backends import DRIVERS
+from server.params import ControlParams, ParamUpdateError, apply_update
 from server.rig_loop import RigSpec
 from server.safety import SafetyLimits
-from server.stack import ControlParams
 
 _SECTIONS = {"rig", "params", "safety", "sim", "console"}
 """`[console]` (the operator PIN) is the console's to read: console/console_config.py."""
-_DRIVERS = ("sim",)
 
 
 class RigConfigError(ValueError):
@@ -43,7 +42,7 @@ class RigConfigError(ValueError):
 def load_rig_config(path: Path) -> RigSpec:
     """The RigSpec a config file describes; raises RigConfigError naming file and field."""
     document = _read_document(path)
-    name = _rig_section(path, dict(document.get("rig", {})))
+    name, drivers = _rig_section(path, dict(document.get("rig", {})))
     params = ControlParams()
     if document.get("params"):
         try:
@@ -53,7 +52,9 @@ def load_rig_config(path: Path) -> RigSpec:
             raise RigConfigError(path, f"params.{field}", problem) from None
     limits = _dataclass_section(path, "safety", SafetyLimits, document.get("safety", {}))
     seed, mismatch = _sim_section(path, dict(document.get("sim", {})))
-    return RigSpec(rig=name, params=params, limits=limits, seed=seed, mismatch=mismatch)
+    return RigSpec(
+        rig=name, drivers=drivers, params=params, limits=limits, seed=seed, mismatch=mismatch
+    )
 
 
 def _read_document(path: Path) -> dict[str, dict[str, object]]:
@@ -72,7 +73,7 @@ def _read_document(path: Path) -> dict[str, dict[str, object]]:
     return document
 
 
-def _rig_section(path: Path, rig: dict[str, object]) -> str:
+def _rig_section(path: Path, rig: dict[str, object]) -> tuple[str, str]:
     name = rig.pop("name", "demo")
     if not isinstance(name, str):
         raise RigConfigError(path, "rig.name", "must be a string")
@@ -81,12 +82,12 @@ def _rig_section(path: Path, rig: dict[str, object]) -> str:
     except ValueError as error:
         raise RigConfigError(path, "rig.name", str(error)) from None
     drivers = rig.pop("drivers", "sim")
-    if drivers not in _DRIVERS:
-        known = ", ".join(_DRIVERS)
+    if not isinstance(drivers, str) or drivers not in DRIVERS:
+        known = ", ".join(DRIVERS)
         raise RigConfigError(path, "rig.drivers", f"{drivers!r} is not one of {known}")
     for extra in rig:
         raise RigConfigError(path, f"rig.{extra}", "unknown field (known: name, drivers)")
-    return name
+    return name, drivers
 
 
 def _sim_section(path: Path, sim: dict[str, object]) -> tuple[int, float]:

@@ -1,43 +1,45 @@
 """One rig's loop body with its state machine: what the loop process does every tick.
 
-States: idle (currents zero, everything measured and published), running (the currents
-fade in over `stop_ramp_s` after start), stopping (they fade to zero over `stop_ramp_s`,
-then idle), estop and fault (zero current,
-latched until `reset`). E-STOP is accepted in every state; `start` is refused from
-estop and fault. Every change is an event with its tick seq.
+States (contract/states.py): idle (currents zero, everything measured and published),
+running (the currents fade in over `stop_ramp_s` after start), stopping (they fade to
+zero over `stop_ramp_s`, then idle), estop and fault (zero current, latched until
+`reset`). E-STOP is accepted in every state; `start` is refused from estop and fault.
+Every change is an event with its tick seq.
 
-Per tick: slew kappa and k_A towards their targets, `ControlStack.step` (sensors,
-phase, reference, allocation, controllers; the currents pass `SafetyGate.apply`), then
-`SafetyGate.check`; a fault zeroes both currents in the same tick, before the world
-moves on. A driver that raises counts as a fault too. `RigLoop` knows nothing of
+`RigLoop.tick` is the whole tick in dataflow order: the backend's `sync`, read every
+device once -> check that frame and the tick's timing -> the stack computes both
+currents (it writes nothing) -> the gate limits them -> write once. A check that finds a
+fault latches it before the write, so that tick writes zero and nothing else; a driver
+that raises counts as a fault too. State changes between ticks (E-STOP, the deadman)
+write nothing themselves: the next tick writes zero. `RigLoop` knows nothing of
 processes or the bus: the loop process (server/loop_process.py) feeds it messages and
-ticks, and tests can drive it directly.
+ticks, and tests can drive it directly. It reaches the hardware only through a
+`RigBackend` (drivers/interfaces.py), chosen by `drivers.backends.open_backend`.
 Dataflow position: the body of the real-time loop.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import msgspec
 
+from contract.design import ControllerDesign
 from contract.messages import Event, TelemetrySample
-from contract.states import FaultCode, RigState
-from drivers.interfaces import DriverNotAnsweringError
-from drivers.sim.faults import FaultyDevices, InjectedFault
-from drivers.sim.rig import SimRigConfig, SimulatedRig
-from drivers.sim.wearer import WearerGait
-from drivers.sim.wearer_params import WearerParams
+from contract.states import EventKind, FaultCode, RigState
+from drivers.backends import SimSettings, open_backend
+from drivers.interfaces import DriverNotAnsweringError, RigBackend, WearerGait
 from server.clock import Tick
-from server.control.design_summary import design_dict
+from server.control.design_cache import DesignCache
+from server.control.design_summary import controller_design
 from server.normative import ankle_reference, normative_curves
-from server.params import PARAM_SPECS, params_as_dict
+from server.params import PARAM_TABLE, ControlParams, ParamTable, params_as_dict
 from server.reference import ReferenceTable
 from server.safety import SafetyGate, SafetyLimits
-from server.stack import ControllerKind, ControlParams, ControlStack
+from server.stack import ControllerKind, ControlStack
 
 COMMANDS = ("start", "stop", "estop", "reset", "marker")
 
@@ -47,17 +49,27 @@ class RigSpec:
     """Everything the loop process needs to build its rig; picklable."""
 
     rig: str = "demo"
+    drivers: str = "sim"
+    """The backend, `[rig] drivers` of the rig config (drivers/backends.py)."""
     params: ControlParams = field(default_factory=ControlParams)
+    param_table: ParamTable = PARAM_TABLE
+    """The rig's parameter ranges and slew rates (server/params.py): the controllers'
+    own, or narrower where a lab allows less."""
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     controller: ControllerKind = ControllerKind.FF_PISF
     seed: int = 1
+    """Of the simulated rig (`[sim]`): its noise and its wearer."""
     mismatch: float = 0.0
+    """Of the simulated rig: how far its plant is from the nominal parameters."""
     period_s: float = 0.001
     stop_ramp_s: float = 0.5
     realtime: bool = True
     """Ask for SCHED_FIFO, a pinned CPU and locked memory (server/realtime.py)."""
     cpu: int | None = None
     """The CPU to pin the loop to; None: the last one. Two loops on one machine need two."""
+    design_cache: Path | None = None
+    """Where the controller designs are kept (server/control/design_cache.py); None:
+    $XDG_CACHE_HOME/biartic/designs."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,7 +81,7 @@ class ParamChange:
     reference: ReferenceTable | None = None
     """New normative curves when the gait speed changed."""
     gait: WearerGait | None = None
-    """The simulated wearer's new gait when the speed changed."""
+    """The new gait a simulated wearer walks by when the speed changed."""
 
 
 def prepare_change(current: ControlParams, new: ControlParams, who: str) -> ParamChange:
@@ -87,34 +99,49 @@ class CommandResult:
 
 
 class RigLoop:
-    """The simulated rig, its control stack and safety, and the state machine."""
+    """One rig's backend, control stack and safety, and the state machine."""
 
-    def __init__(self, spec: RigSpec, emit: Callable[[Event], None]) -> None:
+    def __init__(
+        self,
+        spec: RigSpec,
+        emit: Callable[[Event], None],
+        backend: RigBackend | None = None,
+    ) -> None:
+        """Brings the backend up (open, configure, calibrate, enable) unless it is
+        given already running; `backend` None: the one `spec.drivers` names."""
         self.spec = spec
         self._emit = emit
         p = spec.params
         curves = normative_curves(p.gait_speed_m_s)
-        wearer = WearerParams(user_mass_kg=p.user_mass_kg, gait_speed_m_s=p.gait_speed_m_s)
-        config = SimRigConfig(
-            wearer=wearer, seed=spec.seed, mismatch=spec.mismatch, period_s=spec.period_s
-        )
-        self.rig = SimulatedRig(config, curves)
         self._toe_off_phase = curves.toe_off_phase
-        rig = self.rig
-        self.faulty = FaultyDevices(rig.devices, clock_s=lambda: rig.time_s)
+        if backend is None:
+            settings = SimSettings(
+                seed=spec.seed,
+                mismatch=spec.mismatch,
+                user_mass_kg=p.user_mass_kg,
+                gait_speed_m_s=p.gait_speed_m_s,
+                period_s=spec.period_s,
+            )
+            backend = open_backend(spec.drivers, settings, curves)
+            bring_up(backend)
+        self.backend = backend
+        self.designs = DesignCache(spec.design_cache)
         self.stack = ControlStack(
-            self.faulty.devices,
-            config.ankle,
-            config.bowden,
+            backend.devices,
+            backend.ankle,
+            backend.bowden,
             p,
             ReferenceTable(ankle_reference(p.gait_speed_m_s)),
             curves.stride_time_s,
             spec.controller,
+            designs=self.designs,
         )
         self.gate = SafetyGate(
-            spec.limits, config.ankle, config.ankle.current_limit_A, config.bowden.current_limit_A
+            spec.limits,
+            backend.ankle,
+            backend.ankle.current_limit_A,
+            backend.bowden.current_limit_A,
         )
-        self.stack.gate = self.gate
         self.stack.start()
         self.state = RigState.IDLE
         self.faults: list[str] = []
@@ -124,13 +151,15 @@ class RigLoop:
         """The loop process copies `applied` to shared memory when this is set."""
         self._slew = {
             name: math.inf if param.slew_per_s is None else param.slew_per_s * spec.period_s
-            for name, param in PARAM_SPECS.items()
+            for name, param in spec.param_table.by_name.items()
         }
         self.seq = 0
         self.t_s = 0.0
         self._last_sample: TelemetrySample | None = None
         self._stop_step = spec.period_s / spec.stop_ramp_s
         self.driver_health = "ok"
+        self.oldest_sample_age_s = 0.0
+        """Age of this tick's oldest reading, for the status."""
 
     # commands ---------------------------------------------------------------------------
 
@@ -168,7 +197,9 @@ class RigLoop:
     def _reset(self, who: str) -> CommandResult:
         if self.state in (RigState.ESTOP, RigState.FAULT):
             self.faults = []
-            self.faulty.inject(InjectedFault.NONE)
+            simulation = self.backend.simulation
+            if simulation is not None:
+                simulation.inject("none")
             self.driver_health = "ok"
             self._enter(RigState.IDLE, f"reset by {who}")
         elif self.state is not RigState.IDLE:
@@ -180,16 +211,17 @@ class RigLoop:
         old = dict(self.target)
         new = params_as_dict(change.params)
         self.target = new
-        for name, param in PARAM_SPECS.items():
+        for name, param in self.spec.param_table.by_name.items():
             if param.slew_per_s is None:
                 self.applied[name] = new[name]
         if change.reference is not None:
             self.stack.set_reference(change.reference)
-        if change.gait is not None:
-            self.rig.wearer.change_gait(change.gait)
-        if new["user_mass_kg"] != old["user_mass_kg"]:
-            wearer = self.rig.wearer
-            wearer.params = dataclasses.replace(wearer.params, user_mass_kg=new["user_mass_kg"])
+        simulation = self.backend.simulation
+        if simulation is not None:  # a simulated wearer walks as the operator says
+            if change.gait is not None:
+                simulation.change_gait(change.gait)
+            if new["user_mass_kg"] != old["user_mass_kg"]:
+                simulation.set_user_mass(new["user_mass_kg"])
         self._apply_params()
         changed = {k: v for k, v in new.items() if v != old[k]}
         self._event(
@@ -200,19 +232,25 @@ class RigLoop:
             who=change.who,
         )
 
-    def design(self) -> dict[str, object]:
+    def design(self) -> ControllerDesign:
         """The controllers as designed, and what the stride metrics need to read a run."""
         stack = self.stack
-        return {
-            "controller": str(self.spec.controller),
-            "period_s": self.spec.period_s,
-            "ankle": design_dict(stack.ankle_controller),
-            "bowden": design_dict(stack.bowden_controller),
-            "toe_off_phase": self._toe_off_phase,
-        }
+        cache = msgspec.convert(self.designs.report(), dict[str, str | list[str]])
+        return controller_design(
+            stack.ankle_controller,
+            stack.bowden_controller,
+            self.spec.period_s,
+            self._toe_off_phase,
+            cache,
+        )
 
-    def inject(self, fault: InjectedFault, who: str = "") -> None:
-        self.faulty.inject(fault)
+    def inject(self, fault: str, who: str = "") -> None:
+        """A fault drill of a simulated backend; ValueError on hardware or for a fault
+        the backend does not know (its message names the choices)."""
+        simulation = self.backend.simulation
+        if simulation is None:
+            raise ValueError(f"the {self.backend.kind} rig has no fault drills")
+        simulation.inject(fault)
         self._event("command", f"injected fault {fault}", who=who)
 
     def deadman(self) -> None:
@@ -220,9 +258,9 @@ class RigLoop:
             self.fault(FaultCode.DEADMAN, "every operator console's heartbeat is gone")
 
     def fault(self, code: FaultCode, detail: str) -> None:
-        """Latch a fault: zero current now; each distinct fault is one event."""
+        """Latch a fault: the gate passes no current from now on (within a tick, from
+        this tick's write on); each distinct fault is one event."""
         self.gate.enabled = False
-        self._write_zero()
         entry = f"{code}: {detail}"
         if entry in self.faults:
             return
@@ -234,56 +272,61 @@ class RigLoop:
     # the tick ---------------------------------------------------------------------------
 
     def tick(self, tick: Tick, lateness_s: float) -> TelemetrySample:
-        """One tick: slews, the stack through the gate, the checks. Returns the sample."""
+        """One tick: sync, read, check, compute, limit, write. Returns its sample."""
         self.seq = tick.seq
         self.t_s = tick.t_s
         if self.applied != self.target:
             self._slew_params()
+        backend, sensors, gate, stack = self.backend, self.stack.sensors, self.gate, self.stack
         try:
-            sample = self.stack.step(tick)
+            # read every device once, each reading with the time its device sampled it
+            backend.sync(tick.t_s)
+            frame = sensors.read()
+            # check that frame and this tick's timing: a fault latches before any write
+            age_s, device = sensors.oldest_sample(backend.now_ns())
+            self.oldest_sample_age_s = age_s
+            moving = self.state is RigState.RUNNING or self.state is RigState.STOPPING
+            # overruns matter while currents flow; idle, a late tick harms nothing
+            code = gate.check(frame, lateness_s if moving else 0.0, age_s, device)
+            if code is not None and self.state not in (RigState.FAULT, RigState.ESTOP):
+                self.fault(code, gate.fault_detail)
+            # compute both currents; the stack writes nothing
+            prosthesis_A, bowden_A = stack.compute(tick.t_s, frame)
+            # limit: enable, start and stop ramps, end-stop ramps, saturation
+            self._advance_ramp()
+            prosthesis_A, bowden_A = gate.apply(prosthesis_A, bowden_A, frame)
+            # write, once
+            devices = backend.devices
+            devices.ankle_drive.command_current(prosthesis_A)
+            devices.bowden_drive.command_current(bowden_A)
         except DriverNotAnsweringError as error:
             self.driver_health = f"not answering: {error}"
             self.fault(FaultCode.DRIVER_NOT_ANSWERING, str(error))
-            return self._zero_currents(self._fallback_sample(tick))
+            return self._write_zero(tick)
         except Exception as error:  # any bug in a tick must end at zero current, latched
             self.fault(FaultCode.INTERNAL, f"{type(error).__name__}: {error}")
-            return self._zero_currents(self._fallback_sample(tick))
-        if self.state is RigState.STOPPING:
-            self._ramp_down()
-        elif self.state is RigState.RUNNING and self.gate.output_scale < 1.0:
-            self.gate.output_scale = min(self.gate.output_scale + self._stop_step, 1.0)
-        # overruns matter while currents flow; idle, a late tick harms nothing
-        moving = self.state is RigState.RUNNING or self.state is RigState.STOPPING
-        code = self.gate.check(
-            self.stack.sensors.frame,
-            lateness_s if moving else 0.0,
-            self.stack.devices.sample_age_s(),
-        )
-        if code is not None and self.state not in (RigState.FAULT, RigState.ESTOP):
-            self.fault(code, self.gate.fault_detail)
-        if not self.gate.enabled and (
-            sample.prosthesis_current_A != 0.0 or sample.bowden_current_A != 0.0
-        ):
-            sample = self._zero_currents(sample)
+            return self._write_zero(tick)
+        sample = stack.sample(tick, frame, prosthesis_A, bowden_A)
         self._last_sample = sample
         return sample
 
-    def advance_world(self) -> None:
-        self.rig.advance(self.spec.period_s)
-
     def close(self) -> None:
+        """Disable and close the backend, which leaves every drive at zero current."""
         self.gate.enabled = False
-        self._write_zero()
-        self.rig.__exit__(None, None, None)
+        self.backend.close()
 
     # internals --------------------------------------------------------------------------
 
-    def _ramp_down(self) -> None:
+    def _advance_ramp(self) -> None:
+        """The start ramp up to full current, the stop ramp down to idle."""
         gate = self.gate
-        gate.output_scale = max(gate.output_scale - self._stop_step, 0.0)
-        if gate.output_scale == 0.0:
-            gate.enabled = False
-            self._enter(RigState.IDLE, "stop ramp finished")
+        if self.state is RigState.STOPPING:
+            gate.output_scale = max(gate.output_scale - self._stop_step, 0.0)
+            if gate.output_scale == 0.0:
+                gate.enabled = False
+                self._enter(RigState.IDLE, "stop ramp finished")
+        elif self.state is RigState.RUNNING and gate.output_scale < 1.0:
+            gate.output_scale = min(gate.output_scale + self._stop_step, 1.0)
 
     def _slew_params(self) -> None:
         for name, target in self.target.items():
@@ -298,21 +341,24 @@ class RigLoop:
 
     def _enter(self, state: RigState, why: str) -> None:
         if state in (RigState.ESTOP, RigState.FAULT, RigState.IDLE):
-            self.gate.enabled = False
-            self._write_zero()
+            self.gate.enabled = False  # the next write is zero
         previous = self.state
         self.state = state
         if previous is not state:
             self._event("state", f"{previous} -> {state}: {why}")
 
-    def _write_zero(self) -> None:
-        devices = self.rig.devices  # the real drives, under any injected fault
+    def _write_zero(self, tick: Tick) -> TelemetrySample:
+        """After a fault inside the tick: zero to every drive that takes it, and the
+        sample that says so."""
+        devices = self.backend.devices
         for drive in (devices.ankle_drive, devices.bowden_drive):
-            drive.command_current(0.0)
-
-    def _zero_currents(self, sample: TelemetrySample) -> TelemetrySample:
-        self._write_zero()
-        return msgspec.structs.replace(sample, prosthesis_current_A=0.0, bowden_current_A=0.0)
+            try:
+                drive.command_current(0.0)
+            except Exception as error:  # a drive that cannot take zero: nothing more to do
+                self.driver_health = f"zero current not taken: {type(error).__name__}: {error}"
+        return msgspec.structs.replace(
+            self._fallback_sample(tick), prosthesis_current_A=0.0, bowden_current_A=0.0
+        )
 
     def _fallback_sample(self, tick: Tick) -> TelemetrySample:
         last = self._last_sample
@@ -333,15 +379,24 @@ class RigLoop:
         self._emit(
             Event(
                 seq=self.seq,
-                kind=kind,
+                kind=EventKind(kind),
                 detail=detail,
                 t_s=self.t_s,
                 old=old,
                 new=new,
                 who=who,
-                state=str(self.state),
+                state=self.state,
             )
         )
+
+
+def bring_up(backend: RigBackend) -> None:
+    """Open, configure, calibrate and enable: outside the tick, each step may take its
+    time and fails with an error naming the device and the step."""
+    backend.open()
+    backend.configure()
+    backend.calibrate()
+    backend.enable()
 
 
 def _empty_sample(tick: Tick, kappa: float) -> TelemetrySample:

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 from contract.states import FaultCode
-from drivers.params.ankle_prosthesis import AnkleProsthesisParams
+from drivers.interfaces import AnkleProsthesisParams
 from server.control.sea_controller import saturate_current
 from server.sensing import SensorFrame
 
@@ -39,6 +39,9 @@ class SafetyLimits:
     max_consecutive_overruns: int = 5
     overrun_threshold_s: float = 0.0005
     """A tick that wakes later than this after its deadline is an overrun."""
+    stall_limit_s: float = 0.020
+    """One wake-up this late while currents flow latches `overruns` at once: for that
+    long the drives held the last current with nobody watching."""
     deadman_timeout_s: float | None = None
     """Fault when every operator console's heartbeat has been gone this long; None: off."""
 
@@ -50,6 +53,7 @@ class SafetyLimits:
             "end_stop_ramp_rad",
             "stale_after_s",
             "overrun_threshold_s",
+            "stall_limit_s",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
@@ -132,11 +136,16 @@ class SafetyGate:
             saturate_current(bowden_A, self._bowden_limit_A),
         )
 
-    def check(self, f: SensorFrame, lateness_s: float, sample_age_s: float) -> FaultCode | None:
-        """The fault this tick shows, if any; `fault_detail` says what exactly."""
+    def check(
+        self, f: SensorFrame, lateness_s: float, oldest_age_s: float, oldest_device: str
+    ) -> FaultCode | None:
+        """The fault this tick shows, if any; `fault_detail` says what exactly.
+
+        `oldest_age_s` is the age of the oldest reading of this tick, `oldest_device`
+        the device it came from (server/sensing.py, `SensorReader.oldest_sample`)."""
         return (
             self._check_timing(lateness_s)
-            or self._check_readings(f, sample_age_s)
+            or self._check_readings(f, oldest_age_s, oldest_device)
             or self._check_limits(f)
         )
 
@@ -146,6 +155,12 @@ class SafetyGate:
             self.consecutive_overruns = 0
             return None
         self.consecutive_overruns += 1
+        if lateness_s > limits.stall_limit_s:
+            self.fault_detail = (
+                f"the loop woke {lateness_s * 1e3:.1f} ms late "
+                f"(stall limit {limits.stall_limit_s * 1e3:.0f} ms)"
+            )
+            return FaultCode.OVERRUNS
         if self.consecutive_overruns <= limits.max_consecutive_overruns:
             return None
         self.fault_detail = (
@@ -154,18 +169,20 @@ class SafetyGate:
         )
         return FaultCode.OVERRUNS
 
-    def _check_readings(self, f: SensorFrame, sample_age_s: float) -> FaultCode | None:
+    def _check_readings(
+        self, f: SensorFrame, oldest_age_s: float, oldest_device: str
+    ) -> FaultCode | None:
+        limit_s = self._limits.stale_after_s
+        if not oldest_age_s <= limit_s:  # first: a stale device's value is no reading
+            self.fault_detail = (
+                f"{oldest_device}: newest sample is {oldest_age_s * 1e3:.1f} ms old "
+                f"(limit {limit_s * 1e3:.1f} ms)"
+            )
+            return FaultCode.STALE_SENSOR
         for name in _FRAME_FIELDS:
             if not math.isfinite(getattr(f, name)):
                 self.fault_detail = f"{name} is {getattr(f, name)!r}"
                 return FaultCode.NON_FINITE_SENSOR
-        limit_s = self._limits.stale_after_s
-        if not sample_age_s <= limit_s:
-            self.fault_detail = (
-                f"newest device sample is {sample_age_s * 1e3:.1f} ms old "
-                f"(limit {limit_s * 1e3:.1f} ms)"
-            )
-            return FaultCode.STALE_SENSOR
         # the angle before the torque: an encoder off its range makes the torque absurd too
         margin = self._limits.ankle_range_margin_rad
         alpha = f.ankle_angle_rad

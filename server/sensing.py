@@ -5,7 +5,9 @@ device (sec. 2.1), with the nominal spring stiffness and lever ratio; velocities
 drives' motor velocities reflected through the gear ratios. The cable's load position
 x_L = r_knee theta_knee - r_ankle alpha (eq. 6) follows from the knee orthosis and ankle
 encoders. Load velocities and accelerations come from filtered differences of the
-encoders. Dataflow position: `read sensors`.
+encoders. Every device is read exactly once per tick, and the time each reading was
+sampled is kept, so the safety gate can tell which device went stale.
+Dataflow position: `read sensors`.
 """
 
 from __future__ import annotations
@@ -13,9 +15,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from drivers.interfaces import RigDevices
-from drivers.params.ankle_prosthesis import AnkleProsthesisParams
-from drivers.params.bowden_actuator import BowdenActuatorParams
+from drivers.interfaces import (
+    DEVICE_NAMES,
+    AnkleProsthesisParams,
+    BowdenActuatorParams,
+    RigDevices,
+)
 
 
 @dataclass(slots=True)
@@ -39,6 +44,12 @@ class SensorFrame:
     """x_L of eq. (6): r_knee theta_knee - r_ankle alpha."""
     cable_path_velocity_m_s: float = 0.0
     cable_path_acceleration_m_s2: float = 0.0
+    prosthesis_motor_angle_rad: float = 0.0
+    """The prosthesis drive's encoder, motor side (before the gear)."""
+    prosthesis_motor_velocity_rad_s: float = 0.0
+    bowden_motor_angle_rad: float = 0.0
+    """The Bowden drive's encoder, motor side (before the cable drum)."""
+    bowden_motor_velocity_rad_s: float = 0.0
 
 
 class FilteredDerivative:
@@ -93,6 +104,7 @@ class SensorReader:
         "_r_knee",
         "_spring_k",
         "frame",
+        "sample_times_ns",
     )
 
     def __init__(
@@ -111,23 +123,42 @@ class SensorReader:
         self._spring_k = ankle.spring_stiffness_Nm_per_rad
         self._bowden_q = bowden.gear_ratio_m_per_rad
         self.frame = SensorFrame()
+        self.sample_times_ns = [0] * len(DEVICE_NAMES)
+        """When each device (in DEVICE_NAMES order) sampled its reading of this tick."""
 
     def read(self) -> SensorFrame:
+        """Every device once, into `frame` and `sample_times_ns`; a driver that does not
+        answer raises DriverNotAnsweringError out of here."""
         d = self._devices
         f = self.frame
+        times = self.sample_times_ns
         ankle_motor = d.ankle_drive.read()
+        ankle = d.ankle_encoder.read()
         bowden_motor = d.bowden_drive.read()
-        alpha = d.ankle_encoder.read_angle_rad()
+        force = d.bowden_force_sensor.read()
+        knee = d.knee_encoder.read()
+        imu = d.shank_imu.read()
+        times[0] = ankle_motor.time_ns
+        times[1] = ankle.time_ns
+        times[2] = bowden_motor.time_ns
+        times[3] = force.time_ns
+        times[4] = knee.time_ns
+        times[5] = imu.time_ns
+        alpha = ankle.angle_rad
         f.ankle_angle_rad = alpha
-        f.knee_angle_rad = d.knee_encoder.read_angle_rad()
+        f.knee_angle_rad = knee.angle_rad
+        f.prosthesis_motor_angle_rad = ankle_motor.position_rad
+        f.prosthesis_motor_velocity_rad_s = ankle_motor.velocity_rad_s
         # eq. (2): M_P = k_P (q_P phi_P - phi_L) with phi_L = -alpha
         f.prosthesis_torque_Nm = self._spring_k * (self._ankle_q * ankle_motor.position_rad + alpha)
         f.prosthesis_velocity_rad_s = self._ankle_q * ankle_motor.velocity_rad_s
         f.prosthesis_current_A = ankle_motor.current_A
-        f.bowden_force_N = d.bowden_force_sensor.read_force_N()
+        f.bowden_force_N = force.force_N
+        f.bowden_motor_angle_rad = bowden_motor.position_rad
+        f.bowden_motor_velocity_rad_s = bowden_motor.velocity_rad_s
         f.bowden_velocity_m_s = self._bowden_q * bowden_motor.velocity_rad_s
         f.bowden_current_A = bowden_motor.current_A
-        f.shank_angular_velocity_rad_s = d.shank_imu.read().angular_velocity_rad_s
+        f.shank_angular_velocity_rad_s = imu.angular_velocity_rad_s
         f.cable_path_m = self._r_knee * f.knee_angle_rad - self._r_ankle * alpha
         ankle_motion = self._ankle_motion
         ankle_motion.update(alpha)
@@ -138,6 +169,12 @@ class SensorReader:
         f.cable_path_velocity_m_s = cable_motion.velocity
         f.cable_path_acceleration_m_s2 = cable_motion.acceleration
         return f
+
+    def oldest_sample(self, now_ns: int) -> tuple[float, str]:
+        """(age in s, device name) of the oldest reading of this tick."""
+        times = self.sample_times_ns
+        oldest = min(times)
+        return (now_ns - oldest) * 1e-9, DEVICE_NAMES[times.index(oldest)]
 
     def restart_estimates(self) -> None:
         """Forget the derivative filters' history (at start, after a fault)."""

@@ -27,8 +27,8 @@ from contract.metrics import (
     columns_from_samples,
     stride_metrics,
 )
-from drivers.sim.rig import SimRigConfig, SimulatedRig
-from drivers.sim.wearer_params import WearerParams
+from drivers.backends import SimSettings, open_backend
+from drivers.interfaces import RigBackend, SimulationControls
 from server.clock import SimulatedClock
 from server.control.design_summary import design_dict
 from server.normative import (
@@ -38,24 +38,33 @@ from server.normative import (
     load_reference_csv,
     normative_curves,
 )
+from server.params import PARAM_SPECS, ControlParams
 from server.reference import ReferenceTable
+from server.rig_loop import bring_up
 from server.stack import (
     ControllerKind,
     ControllerOptions,
-    ControlParams,
     ControlStack,
 )
 
+SIMULATION_PARAMS: dict[str, str] = {
+    "speed_m_s": "gait_speed_m_s",
+    "kappa": "kappa",
+    "stiffness_Nm_per_rad_kg": "ankle_stiffness_Nm_per_rad_kg",
+    "mass_kg": "user_mass_kg",
+}
+"""The operator parameter (server/params.py, PARAM_TABLE) behind each SimulationConfig
+field: its range and default are the table's."""
 SIMULATION_RANGES: dict[str, tuple[float, float, str]] = {
-    "speed_m_s": (0.3, 2.0, "m/s"),
-    "kappa": (0.0, 1.0, ""),
-    "stiffness_Nm_per_rad_kg": (0.0, 10.0, "Nm/rad/kg"),
-    "mass_kg": (30.0, 200.0, "kg"),
+    **{
+        field: (PARAM_SPECS[name].min, PARAM_SPECS[name].max, PARAM_SPECS[name].unit)
+        for field, name in SIMULATION_PARAMS.items()
+    },
     "duration_s": (1.0, 3600.0, "s"),
     "mismatch": (0.0, 0.5, ""),
     "loading_factor": (0.0, 1.5, ""),
 }
-"""Accepted [low, high] and unit of each numeric field: those of ControlParams and
+"""Accepted [low, high] and unit of each numeric field: those of the parameter table and
 WearerParams, and a run of one second to one hour."""
 
 
@@ -73,18 +82,18 @@ class SimulationConfigError(ValueError):
 class SimulationConfig:
     """One run: who walks how, with which controller, for how long."""
 
-    speed_m_s: float = 1.0
-    kappa: float = 0.3
+    speed_m_s: float = PARAM_SPECS["gait_speed_m_s"].default
+    kappa: float = PARAM_SPECS["kappa"].default
     """Share of plantarflexion torque on the Bowden cable, eq. (25)-(26)."""
-    stiffness_Nm_per_rad_kg: float = 4.0
+    stiffness_Nm_per_rad_kg: float = PARAM_SPECS["ankle_stiffness_Nm_per_rad_kg"].default
     """k_A / m_user of eq. (24)."""
-    mass_kg: float = 85.0
+    mass_kg: float = PARAM_SPECS["user_mass_kg"].default
     duration_s: float = 60.0
     controller: ControllerKind = ControllerKind.FF_PISF
     mismatch: float = 0.0
     """Plant parameters differ from the controllers' nominal ones by up to this fraction."""
     seed: int = 1
-    loading_factor: float = WearerParams().loading_factor
+    loading_factor: float = SimSettings().loading_factor
     reference_csv: Path | None = None
     """A lab's own ankle reference instead of the normative one at `speed_m_s`."""
     paper_exact: bool = False
@@ -131,7 +140,8 @@ class SimulationResult:
     designs: dict[str, dict[str, object]]
     """The ankle's and the Bowden cable's controller design, as run."""
     toe_off_phase: float
-    """The normative toe-off at the run's gait speed (what a recording of it carries)."""
+    """The normative toe-off at the run's gait speed: where the metrics' swing starts, as in
+    a report of a recording of the run, which carries it."""
 
     def to_dict(self) -> dict[str, object]:
         """Config, flat metrics and tables, speed and designs; JSON-ready, no NaN."""
@@ -156,7 +166,9 @@ def load_reference(config: SimulationConfig) -> AnkleReferenceCurves:
 class Walk:
     """A rig and the control stack wired to it, started, with what they were built from."""
 
-    rig: SimulatedRig
+    backend: RigBackend
+    simulation: SimulationControls
+    """The backend's simulator: the wearer's truth for the metrics that need it."""
     stack: ControlStack
     curves: GaitCurves
     reference: AnkleReferenceCurves
@@ -168,23 +180,28 @@ def simulated_walk(config: SimulationConfig) -> Iterator[Walk]:
     """The one place a config becomes a rig and a stack; the rig commands zero on exit."""
     reference = load_reference(config)
     curves = normative_curves(config.speed_m_s)
-    wearer = WearerParams(
+    settings = SimSettings(
+        seed=config.seed,
+        mismatch=config.mismatch,
         user_mass_kg=config.mass_kg,
         gait_speed_m_s=config.speed_m_s,
         loading_factor=config.loading_factor,
     )
-    rig_config = SimRigConfig(wearer=wearer, seed=config.seed, mismatch=config.mismatch)
     params = ControlParams(
         kappa=config.kappa,
         ankle_stiffness_Nm_per_rad_kg=config.stiffness_Nm_per_rad_kg,
         user_mass_kg=config.mass_kg,
         gait_speed_m_s=config.speed_m_s,
     )
-    with SimulatedRig(rig_config, curves) as rig:
+    with open_backend("sim", settings, curves) as backend:
+        bring_up(backend)
+        simulation = backend.simulation
+        if simulation is None:
+            raise RuntimeError("the simulated backend offers no SimulationControls")
         stack = ControlStack(
-            rig.devices,
-            rig_config.ankle,
-            rig_config.bowden,
+            backend.devices,
+            backend.ankle,
+            backend.bowden,
             params,
             ReferenceTable(reference),
             curves.stride_time_s,
@@ -192,7 +209,7 @@ def simulated_walk(config: SimulationConfig) -> Iterator[Walk]:
             ControllerOptions.paper() if config.paper_exact else ControllerOptions(),
         )
         stack.start()
-        yield Walk(rig, stack, curves, reference, rig_config.period_s)
+        yield Walk(backend, simulation, stack, curves, reference, settings.period_s)
 
 
 def run_simulation(
@@ -203,14 +220,17 @@ def run_simulation(
     samples: list[TelemetrySample] = []
     truth: list[tuple[float, bool, int]] = []
     with simulated_walk(config) as walk:
-        clock = SimulatedClock(walk.period_s, config.duration_s, walk.rig.advance)
-        keep, note, step, w = samples.append, truth.append, walk.stack.step, walk.rig.wearer
+        clock = SimulatedClock(walk.period_s, config.duration_s)
+        keep, note, step = samples.append, truth.append, walk.stack.step
+        sync, truth_now = walk.backend.sync, walk.simulation.truth
         ticks_per_report = round(1.0 / walk.period_s)
         next_report = 0
         start_s = time.perf_counter()
         for tick in clock:
+            sync(tick.t_s)
             keep(step(tick))
-            note((w.phase, w.stance, w.strides_completed))
+            now = truth_now()
+            note((now.gait_phase, now.stance, now.stride_index))
             if tick.seq == next_report:
                 report(tick.seq / clock.ticks)
                 next_report += ticks_per_report

@@ -2,22 +2,20 @@
 
 read sensors -> gait phase (eq. 23) -> reference torque (eq. 24) -> swing or stance ->
 allocation (eq. 25-26) -> two torque controllers (sec. 4), or in swing the swing guide ->
-write motor currents -> one telemetry sample.
+motor currents -> one telemetry sample. `compute` writes nothing: the server's tick
+(server/rig_loop.py) checks and limits before anything reaches a drive.
 The stack knows the rig only through `drivers.interfaces.RigDevices`: it runs unchanged
 against the simulated rig and the CAN rig. Dataflow position: the loop body.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Protocol
 
 from contract.messages import TelemetrySample
-from drivers.interfaces import RigDevices
-from drivers.params.ankle_prosthesis import AnkleProsthesisParams
-from drivers.params.bowden_actuator import BowdenActuatorParams
+from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams, RigDevices
 from server.allocation import (
     ankle_torque_Nm,
     bowden_force_des_N,
@@ -27,11 +25,13 @@ from server.allocation import (
 )
 from server.clock import Tick
 from server.control.cable_spring import CableSpringLinearisation
-from server.control.design import DesignTargets, design_sea_controller
+from server.control.design import DesignTargets, SeaDesign, design_sea_controller
+from server.control.design_cache import DesignCache
 from server.control.pid import PidGains, PidTorqueController
 from server.control.sea_controller import SeaTorqueController
 from server.control.sea_model import SeaModel
 from server.control.swing import SwingGuide, SwingGuideGains
+from server.params import ControlParams
 from server.phase import GaitPhaseEstimator, PhaseEstimatorConfig
 from server.reference import UNLOADED_FRACTION, ReferenceGenerator, ReferenceTable
 from server.sensing import SensorFrame, SensorReader
@@ -42,39 +42,6 @@ class ControllerKind(StrEnum):
     """Model-based feedforward plus PI state feedback (the paper's, sec. 4)."""
     PID = "pid"
     """Baseline PID with static feedforward."""
-
-
-CONTROL_PARAM_RANGES: dict[str, tuple[float, float]] = {
-    "kappa": (0.0, 1.0),
-    "ankle_stiffness_Nm_per_rad_kg": (0.0, 10.0),
-    "user_mass_kg": (30.0, 200.0),
-    "gait_speed_m_s": (0.3, 2.0),
-}
-"""[low, high] of each operator parameter; the server's bus enforces the same."""
-
-
-@dataclass(frozen=True, slots=True)
-class ControlParams:
-    """The parameters an operator tunes; the server validates them."""
-
-    kappa: float = 0.3
-    """Share of plantarflexion torque given to the Bowden cable, eq. (25)-(26)."""
-    ankle_stiffness_Nm_per_rad_kg: float = 4.0
-    """k_A / m_user of eq. (24); the paper used 4 (Rouse et al. 2014: 1.5-6.5)."""
-    user_mass_kg: float = 85.0
-    gait_speed_m_s: float = 1.0
-    """Selects the normative curves and the nominal stride time."""
-
-    def __post_init__(self) -> None:
-        for name, (low, high) in CONTROL_PARAM_RANGES.items():
-            value = getattr(self, name)
-            if not (
-                isinstance(value, float | int)
-                and not isinstance(value, bool)
-                and math.isfinite(value)
-                and low <= value <= high
-            ):
-                raise ValueError(f"{name}={value!r} is outside [{low:g}, {high:g}]")
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,12 +78,6 @@ class ControllerOptions:
         )
 
 
-class CurrentGate(Protocol):
-    def apply(self, prosthesis_A: float, bowden_A: float, f: SensorFrame) -> tuple[float, float]:
-        """The currents the drives get."""
-        ...
-
-
 class TorqueController(Protocol):
     def reset(
         self, measured_output: float, measured_velocity: float, load_position: float
@@ -140,8 +101,14 @@ def build_controllers(
     ankle: AnkleProsthesisParams,
     bowden: BowdenActuatorParams,
     targets: DesignTargets,
+    designs: DesignCache | None = None,
 ) -> tuple[TorqueController, TorqueController, float]:
-    """(ankle controller, Bowden controller, reference preview in s) for a kind."""
+    """(ankle controller, Bowden controller, reference preview in s) for a kind.
+
+    With `designs`, the LQR designs come from that cache on disk when they are there
+    (keyed by the device parameters, the targets, the kind and the options too);
+    without, they are designed in this process.
+    """
     ankle_model, bowden_model = SeaModel.ankle(ankle), SeaModel.bowden(bowden)
     if kind is ControllerKind.PID:
         return (
@@ -149,8 +116,14 @@ def build_controllers(
             PidTorqueController(PidGains.for_model(bowden_model, targets.period_s)),
             0.0,
         )
-    ankle_design = design_sea_controller(ankle_model, targets)
-    bowden_design = design_sea_controller(bowden_model, targets)
+
+    def design(model: SeaModel, device: AnkleProsthesisParams | BowdenActuatorParams) -> SeaDesign:
+        if designs is None:
+            return design_sea_controller(model, targets)
+        return designs.design(model, targets, depends_on=(device, kind, options))
+
+    ankle_design = design(ankle_model, ankle)
+    bowden_design = design(bowden_model, bowden)
     compensation = options.load_motion_compensation
     path = options.bowden_path_feedforward
     return (
@@ -179,6 +152,7 @@ class ControlStack:
         options: ControllerOptions | None = None,
         targets: DesignTargets | None = None,
         phase_config: PhaseEstimatorConfig | None = None,
+        designs: DesignCache | None = None,
     ) -> None:
         self.targets = targets or DesignTargets()
         self.devices = devices
@@ -189,7 +163,7 @@ class ControlStack:
             phase_config or PhaseEstimatorConfig(), nominal_stride_time_s
         )
         self.ankle_controller, self.bowden_controller, preview_s = build_controllers(
-            controller, self.options, ankle, bowden, self.targets
+            controller, self.options, ankle, bowden, self.targets, designs
         )
         self.reference = ReferenceGenerator(
             reference, params.user_mass_kg, params.ankle_stiffness_Nm_per_rad_kg, preview_s
@@ -208,8 +182,8 @@ class ControlStack:
         self.swing_entry_torque_Nm = 0.0
         self.set_reference(reference)
         self.previous_reference_torque_Nm = 0.0
-        self.gate: CurrentGate | None = None
-        """The real-time server's safety gate (server/safety.py); None offline."""
+        self._reported = (0.0, 0.0, 0.0, 0.0, params.kappa)
+        """What `sample` reports of the last `compute`: phase, M_ref, M_P,des, F_B,des, kappa."""
         self.ankle_lever_arm_m = bowden.ankle_lever_arm_m
         self.knee_lever_arm_m = bowden.knee_lever_arm_m
 
@@ -288,12 +262,24 @@ class ControlStack:
         )
 
     def step(self, tick: Tick) -> TelemetrySample:
-        """One control tick, top to bottom."""
-        # read sensors
+        """Offline, one whole tick with no safety gate: read, compute, write, sample.
+
+        The server's tick (server/rig_loop.py) runs the same parts with its checks and
+        its limits between compute and write."""
         f = self.sensors.read()
+        i_ankle, i_bowden = self.compute(tick.t_s, f)
+        self.devices.ankle_drive.command_current(i_ankle)
+        self.devices.bowden_drive.command_current(i_bowden)
+        return self.sample(tick, f, i_ankle, i_bowden)
+
+    def compute(self, t_s: float, f: SensorFrame) -> tuple[float, float]:
+        """(prosthesis, Bowden) motor current for this tick's readings, before any limit.
+
+        Writes nothing: what reaches a drive is the server's to decide. Keeps what
+        `sample` reports of this tick."""
         alpha = f.ankle_angle_rad
         # gait phase, eq. (23)
-        phase = self.phase.step(tick.t_s, f.shank_angular_velocity_rad_s)
+        phase = self.phase.step(t_s, f.shank_angular_velocity_rad_s)
         stride_time = self.phase.stride_time_s
         # reference torque, eq. (24): of now (reported), and previewed (commanded)
         kappa = self.params.kappa
@@ -327,20 +313,23 @@ class ControlStack:
                 -f.ankle_acceleration_rad_s2,
             )
         i_bowden = self._step_bowden(bowden_force_des_N(m_cmd, command_kappa, r_ankle), f)
-        # write commands, through the safety gate when the server has one
-        gate = self.gate
-        if gate is not None:
-            i_ankle, i_bowden = gate.apply(i_ankle, i_bowden, f)
-        self.devices.ankle_drive.command_current(i_ankle)
-        self.devices.bowden_drive.command_current(i_bowden)
-        # publish: joint torques of eq. (27)-(28)
+        self._reported = (phase, m_ref, prosthesis_des, bowden_des, kappa)
+        return i_ankle, i_bowden
+
+    def sample(
+        self, tick: Tick, f: SensorFrame, prosthesis_current_A: float, bowden_current_A: float
+    ) -> TelemetrySample:
+        """This tick's telemetry, with the currents the drives were given; the joint
+        torques of eq. (27)-(28)."""
+        phase, m_ref, prosthesis_des, bowden_des, kappa = self._reported
+        r_ankle = self.ankle_lever_arm_m
         return TelemetrySample(
             seq=tick.seq,
             t_s=tick.t_s,
             gait_phase=phase,
             touchdown=self.phase.touchdown_this_tick,
-            stride_time_s=stride_time,
-            ankle_angle_rad=alpha,
+            stride_time_s=self.phase.stride_time_s,
+            ankle_angle_rad=f.ankle_angle_rad,
             ankle_angle_ref_rad=self.reference.normative_angle_rad,
             normative_torque_Nm=self.reference.normative_torque_Nm,
             ankle_torque_ref_Nm=m_ref,
@@ -352,8 +341,14 @@ class ControlStack:
             knee_torque_Nm=knee_torque_Nm(f.bowden_force_N, self.knee_lever_arm_m),
             knee_angle_rad=f.knee_angle_rad,
             shank_angular_velocity_rad_s=f.shank_angular_velocity_rad_s,
-            prosthesis_current_A=i_ankle,
-            bowden_current_A=i_bowden,
+            prosthesis_current_A=prosthesis_current_A,
+            bowden_current_A=bowden_current_A,
             kappa=kappa,
+            prosthesis_motor_angle_rad=f.prosthesis_motor_angle_rad,
+            prosthesis_motor_velocity_rad_s=f.prosthesis_motor_velocity_rad_s,
+            prosthesis_current_measured_A=f.prosthesis_current_A,
+            bowden_motor_angle_rad=f.bowden_motor_angle_rad,
+            bowden_motor_velocity_rad_s=f.bowden_motor_velocity_rad_s,
+            bowden_current_measured_A=f.bowden_current_A,
             tick_monotonic_ns=tick.monotonic_ns,
         )

@@ -63,7 +63,7 @@ def _simulated_drive(
         counts_per_rev=counts_per_rev,
         current_noise_A=noise_A,
         applied_current_A=lambda: drive.commanded_current_A,
-        put_shaft_at=lambda angle_rad: drive.sample(angle_rad, PERIOD_S),
+        put_shaft_at=lambda angle_rad: drive.sample(angle_rad, PERIOD_S, 0),
     )
 
 
@@ -192,8 +192,9 @@ def test_joint_encoder_readings_are_quantised_to_its_counts(
 ) -> None:
     encoder = SimulatedAngleEncoder(counts_per_rev)
     step_rad = 2.0 * math.pi / counts_per_rev
-    encoder.sample(angle_rad)
-    reading = encoder.read_angle_rad()
+    encoder.sample(angle_rad, 7)
+    assert encoder.read().time_ns == 7
+    reading = encoder.read().angle_rad
     assert reading / step_rad == pytest.approx(round(reading / step_rad), abs=1e-6)
     assert abs(reading - angle_rad) <= 0.5 * step_rad + 1e-12
 
@@ -293,7 +294,7 @@ def test_slack_cable_reads_only_noise() -> None:
     for _ in range(3000):
         rig.advance(PERIOD_S)
         assert rig.plant.bowden_force_N == 0.0
-        readings.append(rig.devices.bowden_force_sensor.read_force_N())
+        readings.append(rig.devices.bowden_force_sensor.read().force_N)
     values = np.array(readings)
     assert abs(float(values.mean())) < 4.0 * noise_N / math.sqrt(len(values))
     assert float(values.std()) == pytest.approx(noise_N, rel=0.1)

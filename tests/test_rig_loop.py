@@ -16,9 +16,9 @@ from contract.messages import Event, TelemetrySample
 from contract.states import FaultCode, RigState
 from drivers.sim.faults import InjectedFault
 from server.clock import Tick
+from server.params import ControlParams
 from server.rig_loop import RigLoop, RigSpec
 from server.safety import SafetyLimits
-from server.stack import ControlParams
 
 PERIOD_S = 0.001
 
@@ -35,7 +35,6 @@ class Rig:
         samples = []
         for _ in range(ticks):
             samples.append(self.loop.tick(Tick(self.seq, self.seq * PERIOD_S), lateness_s))
-            self.loop.advance_world()
             self.seq += 1
         return samples
 
@@ -118,14 +117,14 @@ def test_each_injected_fault_latches_a_fault_with_zero_current(
 ) -> None:
     rig.loop.command("start", "test")
     rig.run(1500)
-    rig.loop.inject(fault)
+    rig.loop.inject(fault.value)
     after = rig.run(50)
     assert _state(rig) is RigState.FAULT
     assert any(f.startswith(code.value) for f in rig.loop.faults)
     first_fault = next(i for i, s in enumerate(after) if s.prosthesis_current_A == 0.0)
     assert all(c == (0.0, 0.0) for c in _currents(after[first_fault:]))
     # latched: clearing the cause does not clear the fault
-    rig.loop.faulty.inject(InjectedFault.NONE)
+    rig.loop.inject(InjectedFault.NONE.value)
     rig.run(100)
     assert _state(rig) is RigState.FAULT
     assert not rig.loop.command("start", "test").ok

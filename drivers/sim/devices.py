@@ -13,7 +13,7 @@ import random
 from types import TracebackType
 from typing import Self
 
-from drivers.interfaces import ImuSample, MotorDriveState
+from drivers.interfaces import AngleReading, ForceReading, ImuSample, MotorDriveState
 from drivers.params.shank_imu import ShankImuParams
 from drivers.sim.wearer import SimulatedWearer
 
@@ -67,14 +67,14 @@ class SimulatedMotorDrive:
         limit = self.current_limit_A
         self.commanded_current_A = max(-limit, min(limit, current_A))
 
-    def sample(self, shaft_angle_rad: float, period_s: float) -> None:
+    def sample(self, shaft_angle_rad: float, period_s: float, time_ns: int) -> None:
         """The drive's own sampling of its encoder and current sensor."""
         position = _quantise(shaft_angle_rad, self._counts_step_rad)
         raw_velocity = (position - self._last_position_rad) / period_s
         self._last_position_rad = position
         self._velocity_rad_s += self._alpha * (raw_velocity - self._velocity_rad_s)
         current = self.commanded_current_A + self._rng.gauss(0.0, self._current_noise_A)
-        self._state = MotorDriveState(position, self._velocity_rad_s, current)
+        self._state = MotorDriveState(position, self._velocity_rad_s, current, time_ns)
 
     def reset_encoder(self, shaft_angle_rad: float) -> None:
         self._last_position_rad = _quantise(shaft_angle_rad, self._counts_step_rad)
@@ -96,34 +96,34 @@ class SimulatedMotorDrive:
 class SimulatedAngleEncoder:
     """An absolute joint encoder of `counts_per_rev` counts."""
 
-    __slots__ = ("_angle_rad", "_step_rad")
+    __slots__ = ("_reading", "_step_rad")
 
     def __init__(self, counts_per_rev: int) -> None:
         self._step_rad = _TWO_PI / counts_per_rev
-        self._angle_rad = 0.0
+        self._reading = AngleReading(0.0)
 
-    def read_angle_rad(self) -> float:
-        return self._angle_rad
+    def read(self) -> AngleReading:
+        return self._reading
 
-    def sample(self, angle_rad: float) -> None:
-        self._angle_rad = _quantise(angle_rad, self._step_rad)
+    def sample(self, angle_rad: float, time_ns: int) -> None:
+        self._reading = AngleReading(_quantise(angle_rad, self._step_rad), time_ns)
 
 
 class SimulatedForceSensor:
     """The load cell at the heel end of the cable: the cable force plus white noise."""
 
-    __slots__ = ("_force_N", "_noise_N", "_rng")
+    __slots__ = ("_noise_N", "_reading", "_rng")
 
     def __init__(self, noise_N: float, rng: random.Random) -> None:
         self._noise_N = noise_N
         self._rng = rng
-        self._force_N = 0.0
+        self._reading = ForceReading(0.0)
 
-    def read_force_N(self) -> float:
-        return self._force_N
+    def read(self) -> ForceReading:
+        return self._reading
 
-    def sample(self, force_N: float) -> None:
-        self._force_N = force_N + self._rng.gauss(0.0, self._noise_N)
+    def sample(self, force_N: float, time_ns: int) -> None:
+        self._reading = ForceReading(force_N + self._rng.gauss(0.0, self._noise_N), time_ns)
 
 
 class SimulatedShankImu:
@@ -140,7 +140,7 @@ class SimulatedShankImu:
     def read(self) -> ImuSample:
         return self._sample
 
-    def sample(self, wearer: SimulatedWearer) -> None:
+    def sample(self, wearer: SimulatedWearer, time_ns: int) -> None:
         p = self._params
         gauss = self._rng.gauss
         # Gyro sign: positive when the distal end moves backward (docs/conventions.md).
@@ -169,4 +169,5 @@ class SimulatedShankImu:
             omega,
             forward + gauss(0.0, p.accel_noise_m_s2),
             along + gauss(0.0, p.accel_noise_m_s2),
+            time_ns,
         )

@@ -1,28 +1,28 @@
 """Faults injected at the hardware boundary of the simulated rig, for tests and drills.
 
 `FaultyDevices` wraps a rig's devices and, when told, makes one of them misbehave the
-way real hardware does: a reading turns NaN, samples stop arriving (stale), a drive stops
-answering, a sensor reads an absurd value, or every read stalls long enough to overrun
-the loop. The control server runs unchanged on top; only the simulated server accepts
-an `inject` command. Dataflow position: the world, under `read sensors`.
+way real hardware does: a reading turns NaN, a device stops sending (its newest sample
+keeps its old timestamp and so ages), a drive stops answering, a sensor reads an absurd
+value, or every read stalls long enough to overrun the loop. A wrapper never hides the
+age of what it wraps: every reading it passes on keeps the time its device sampled it.
+The control server runs unchanged on top; it offers `inject` only when its backend has
+`SimulationControls`. Dataflow position: the world, under `read sensors`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
 from typing import Self
 
 from drivers.interfaces import (
+    AngleReading,
     AngleSensor,
     DriverNotAnsweringError,
+    ForceReading,
     ForceSensor,
-    Imu,
-    ImuSample,
     MotorDrive,
     MotorDriveState,
     RigDevices,
@@ -47,10 +47,13 @@ class InjectedFault(StrEnum):
     """Every read of the ankle drive takes 3 ms, so the loop overruns."""
 
 
-@dataclass(slots=True)
 class FaultSwitch:
-    fault: InjectedFault = InjectedFault.NONE
-    since_s: float = 0.0
+    """The one fault in force; each wrapper looks at it on every read."""
+
+    __slots__ = ("fault",)
+
+    def __init__(self) -> None:
+        self.fault = InjectedFault.NONE
 
 
 class _Drive:
@@ -95,43 +98,43 @@ class _AnkleEncoder:
         self._inner = inner
         self._switch = switch
 
-    def read_angle_rad(self) -> float:
+    def read(self) -> AngleReading:
         fault = self._switch.fault
-        angle = self._inner.read_angle_rad()
+        reading = self._inner.read()
         if fault is InjectedFault.NAN_ANKLE_ANGLE:
-            return math.nan
+            return AngleReading(math.nan, reading.time_ns)
         if fault is InjectedFault.PROSTHESIS_OVERLOAD:
-            return angle - math.radians(20.0)
+            return AngleReading(reading.angle_rad - math.radians(20.0), reading.time_ns)
         if fault is InjectedFault.ANKLE_OUT_OF_RANGE:
-            return math.radians(60.0)
-        return angle
+            return AngleReading(math.radians(60.0), reading.time_ns)
+        return reading
 
 
 class _ForceSensor:
     def __init__(self, inner: ForceSensor, switch: FaultSwitch) -> None:
         self._inner = inner
         self._switch = switch
+        self._last_sent: ForceReading | None = None
+        """The newest sample the load cell sent before it went silent."""
 
-    def read_force_N(self) -> float:
-        if self._switch.fault is InjectedFault.CABLE_OVERLOAD:
-            return 5000.0
-        return self._inner.read_force_N()
-
-
-class _Imu:
-    def __init__(self, inner: Imu) -> None:
-        self._inner = inner
-
-    def read(self) -> ImuSample:
-        return self._inner.read()
+    def read(self) -> ForceReading:
+        fault = self._switch.fault
+        if fault is InjectedFault.STALE_FORCE:
+            if self._last_sent is None:
+                self._last_sent = self._inner.read()
+            return self._last_sent  # no new sample arrives: the old one ages
+        self._last_sent = None
+        reading = self._inner.read()
+        if fault is InjectedFault.CABLE_OVERLOAD:
+            return ForceReading(5000.0, reading.time_ns)
+        return reading
 
 
 class FaultyDevices:
     """A rig's devices with a switch that injects one fault at a time."""
 
-    def __init__(self, devices: RigDevices, clock_s: Callable[[], float] | None = None) -> None:
+    def __init__(self, devices: RigDevices) -> None:
         self.switch = FaultSwitch()
-        self._clock = clock_s or time.monotonic
         silent = InjectedFault.BOWDEN_DRIVE_SILENT
         self.devices = RigDevices(
             ankle_drive=_Drive(devices.ankle_drive, self.switch, None, stalls=True),
@@ -139,15 +142,8 @@ class FaultyDevices:
             bowden_drive=_Drive(devices.bowden_drive, self.switch, silent, stalls=False),
             bowden_force_sensor=_ForceSensor(devices.bowden_force_sensor, self.switch),
             knee_encoder=devices.knee_encoder,
-            shank_imu=_Imu(devices.shank_imu),
-            sample_age_s=self.sample_age_s,
+            shank_imu=devices.shank_imu,
         )
 
     def inject(self, fault: InjectedFault) -> None:
         self.switch.fault = fault
-        self.switch.since_s = self._clock()
-
-    def sample_age_s(self) -> float:
-        if self.switch.fault is InjectedFault.STALE_FORCE:
-            return self._clock() - self.switch.since_s
-        return 0.0

@@ -161,15 +161,21 @@ class SimulatedRig:
         )
         self._sample_sensors()
 
+    @property
+    def time_ns(self) -> int:
+        """The world's time as the devices stamp their samples."""
+        return round(self.wearer.time_s * 1e9)
+
     def _sample_sensors(self) -> None:
         p = self.plant
         period = self.config.period_s
-        self.ankle_drive.sample(p.ankle_motor_angle_rad, period)
-        self.bowden_drive.sample(p.bowden_motor_angle_rad, period)
-        self.ankle_encoder.sample(p.alpha_rad)
-        self.knee_encoder.sample(self.wearer.knee_angle_rad)
-        self.force_sensor.sample(p.bowden_force_N)
-        self.imu.sample(self.wearer)
+        now_ns = self.time_ns
+        self.ankle_drive.sample(p.ankle_motor_angle_rad, period, now_ns)
+        self.bowden_drive.sample(p.bowden_motor_angle_rad, period, now_ns)
+        self.ankle_encoder.sample(p.alpha_rad, now_ns)
+        self.knee_encoder.sample(self.wearer.knee_angle_rad, now_ns)
+        self.force_sensor.sample(p.bowden_force_N, now_ns)
+        self.imu.sample(self.wearer, now_ns)
 
     def __enter__(self) -> Self:
         return self

@@ -11,39 +11,14 @@ Dataflow position: the world behind the simulated devices.
 from __future__ import annotations
 
 import random
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from drivers.interfaces import WearerGait
 from drivers.sim.wearer_params import WearerParams
 
-
-class WearerGait(Protocol):
-    """What the wearer needs of a normative gait at one speed, on a uniform phase grid."""
-
-    @property
-    def stride_time_s(self) -> float: ...
-    @property
-    def toe_off_phase(self) -> float: ...
-    @property
-    def ankle_angle_rad(self) -> NDArray[np.float64]: ...
-    @property
-    def ankle_angle_rad_per_phase(self) -> NDArray[np.float64]: ...
-    @property
-    def ankle_moment_Nm_per_kg(self) -> NDArray[np.float64]: ...
-    @property
-    def knee_angle_rad(self) -> NDArray[np.float64]: ...
-    @property
-    def knee_angle_rad_per_phase(self) -> NDArray[np.float64]: ...
-    @property
-    def thigh_angle_rad(self) -> NDArray[np.float64]: ...
-    @property
-    def thigh_angle_rad_per_phase(self) -> NDArray[np.float64]: ...
-    @property
-    def thigh_angle_rad_per_phase2(self) -> NDArray[np.float64]: ...
-    @property
-    def knee_angle_rad_per_phase2(self) -> NDArray[np.float64]: ...
+__all__ = ["SimulatedWearer", "WearerGait"]
 
 
 _CHANNELS = (

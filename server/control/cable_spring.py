@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from drivers.params.bowden_actuator import BowdenActuatorParams
+from drivers.interfaces import BowdenActuatorParams
 from server.control.sea_model import SeaModel
 
 

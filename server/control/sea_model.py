@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.params.ankle_prosthesis import AnkleProsthesisParams
-from drivers.params.bowden_actuator import BowdenActuatorParams
+from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,43 @@
+"""The backend factory: the one place where a rig's config picks its drivers.
+
+The server imports this and `drivers.interfaces`, nothing else of `drivers`; each
+backend's package is imported only when a config chooses it, so a server on the CAN rig
+never loads the simulator, and one on the simulator never loads python-can.
+Dataflow position: start-up of the loop process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from drivers.interfaces import RigBackend, WearerGait
+
+__all__ = ["DRIVERS", "SimSettings", "open_backend"]
+
+
+@dataclass(frozen=True, slots=True)
+class SimSettings:
+    """What makes one simulated rig besides its gait; picklable, from the rig config."""
+
+    seed: int = 1
+    mismatch: float = 0.0
+    """Each identified plant parameter differs from nominal by a factor in [1-m, 1+m]."""
+    user_mass_kg: float = 85.0
+    gait_speed_m_s: float = 1.0
+    loading_factor: float = 0.9
+    """The share of the normative ankle moment the simulated wearer puts on the foot."""
+    period_s: float = 0.001
+
+
+DRIVERS = ("sim",)
+"""What `[rig] drivers` may say; "can" joins when the CAN drivers land."""
+
+
+def open_backend(drivers: str, sim: SimSettings, gait: WearerGait) -> RigBackend:
+    """The backend a config names, not yet opened. `sim` and `gait` make the simulated
+    world (its wearer walks by `gait`); other backends ignore them."""
+    if drivers == "sim":
+        from drivers.sim.backend import SimulatedBackend  # noqa: PLC0415 (chosen by config)
+
+        return SimulatedBackend(sim, gait)
+    raise ValueError(f"drivers {drivers!r} is not one of {', '.join(DRIVERS)}")

@@ -1,0 +1,153 @@
+"""The simulated rig as a backend: the world of drivers/sim behind the `RigBackend` seam.
+
+The server drives it exactly as it will drive the CAN rig: open, configure, calibrate
+and enable (the last three do nothing here), then per tick `sync(t_s)`, which lets the
+world run up to the tick's deadline with the currents the drives hold (several periods
+after a stall, as a real world would), and reads and writes of `devices`. Its readings
+are stamped with the world's own time, so their age is what it would be on hardware.
+It is also its own `SimulationControls`: fault drills and wearer changes.
+Dataflow position: the world, behind `read sensors` and `write commands`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from types import TracebackType
+from typing import Self
+
+from drivers.backends import SimSettings
+from drivers.interfaces import (
+    AnkleProsthesisParams,
+    BowdenActuatorParams,
+    RigDevices,
+    SimulationControls,
+    SimulationTruth,
+    WearerGait,
+)
+from drivers.sim.faults import FaultyDevices, InjectedFault
+from drivers.sim.rig import SimRigConfig, SimulatedRig
+from drivers.sim.wearer_params import WearerParams
+
+
+class SimulatedBackend:
+    """A simulated wearer walking in the bypass rig, seen only through `devices`."""
+
+    kind = "sim"
+
+    def __init__(self, settings: SimSettings, gait: WearerGait) -> None:
+        wearer = WearerParams(
+            user_mass_kg=settings.user_mass_kg,
+            gait_speed_m_s=settings.gait_speed_m_s,
+            loading_factor=settings.loading_factor,
+        )
+        self.config = SimRigConfig(
+            wearer=wearer,
+            seed=settings.seed,
+            mismatch=settings.mismatch,
+            period_s=settings.period_s,
+        )
+        self._gait = gait
+        self._rig: SimulatedRig | None = None
+        self._faulty: FaultyDevices | None = None
+
+    # the lifecycle ------------------------------------------------------------------------
+
+    def open(self) -> None:
+        if self._rig is None:
+            self._rig = SimulatedRig(self.config, self._gait)
+            self._faulty = FaultyDevices(self._rig.devices)
+
+    def configure(self) -> None:
+        """Nothing to configure: the simulated drives take currents as built."""
+
+    def calibrate(self) -> None:
+        """Nothing to zero: the simulated sensors read true zero."""
+
+    def enable(self) -> None:
+        """The simulated drives are always enabled."""
+
+    def sync(self, t_s: float) -> None:
+        rig = self.rig
+        period = self.config.period_s
+        while rig.time_s < t_s - 0.5 * period:
+            rig.advance(period)
+
+    def now_ns(self) -> int:
+        return self.rig.time_ns
+
+    def close(self) -> None:
+        if self._rig is not None:
+            self._rig.__exit__(None, None, None)
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # what the server sees -----------------------------------------------------------------
+
+    @property
+    def rig(self) -> SimulatedRig:
+        """The world itself, for test harnesses; the server never touches it."""
+        if self._rig is None:
+            raise RuntimeError("the simulated rig is not open: call open() first")
+        return self._rig
+
+    @property
+    def devices(self) -> RigDevices:
+        if self._faulty is None:
+            raise RuntimeError("the simulated rig is not open: call open() first")
+        return self._faulty.devices
+
+    @property
+    def ankle(self) -> AnkleProsthesisParams:
+        return self.config.ankle
+
+    @property
+    def bowden(self) -> BowdenActuatorParams:
+        return self.config.bowden
+
+    @property
+    def simulation(self) -> SimulationControls:
+        return self
+
+    # SimulationControls -------------------------------------------------------------------
+
+    @property
+    def faults(self) -> tuple[str, ...]:
+        return tuple(fault.value for fault in InjectedFault)
+
+    def inject(self, fault: str) -> None:
+        """One of `faults`; raises ValueError naming the choices for anything else."""
+        try:
+            chosen = InjectedFault(fault)
+        except ValueError:
+            raise ValueError(
+                f"fault must be one of {', '.join(self.faults)}, not {fault!r}"
+            ) from None
+        if self._faulty is not None:
+            self._faulty.inject(chosen)
+
+    def change_gait(self, gait: WearerGait) -> None:
+        self.rig.wearer.change_gait(gait)
+
+    def set_user_mass(self, mass_kg: float) -> None:
+        wearer = self.rig.wearer
+        wearer.params = dataclasses.replace(wearer.params, user_mass_kg=mass_kg)
+
+    def truth(self) -> SimulationTruth:
+        w = self.rig.wearer
+        return SimulationTruth(
+            time_s=w.time_s,
+            stance=w.stance,
+            stride_index=w.strides_completed,
+            stride_time_s=w.stride_time_s,
+            gait_phase=w.phase,
+        )
