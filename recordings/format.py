@@ -21,7 +21,9 @@ Metadata records:
 - `biartic.session` at the start: rig, software versions, the UTC start time, the start
   parameters as JSON, the user's mass, the session mode (`auto`, `manual`,
   `continuous` or `simulated`), and `toe_off_phase` (the normative toe-off at the start's
-  gait speed, which the stride metrics use to tell swing from telemetry alone);
+  gait speed, which the stride metrics use to tell swing from telemetry alone; written
+  in full, as the shortest text that reads back as the same float, so that a report
+  tells swing exactly as the run that wrote the file did);
 - `biartic.notes`: the operator's notes, written whenever they change and again at
   the end (the newest record counts);
 - `biartic.result` at the end: samples, first and last seq, gaps and missing ticks,

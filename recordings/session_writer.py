@@ -85,7 +85,7 @@ class SessionWriter:
                 "start_params": json.dumps(start_params, sort_keys=True),
                 "user_mass_kg": f"{user_mass_kg:g}",
                 "mode": mode,
-                "toe_off_phase": "" if toe_off_phase is None else f"{toe_off_phase:.6g}",
+                "toe_off_phase": "" if toe_off_phase is None else repr(float(toe_off_phase)),
             },
         )
         if design is not None:
