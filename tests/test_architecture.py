@@ -1,10 +1,12 @@
 """Dependencies point one way (STYLE.md, item 5), checked on the import statements.
 
-drivers imports nothing of the project; server may use drivers and the message contract
-(contract.messages, contract.metrics); console and recordings are bus clients that know only
-that contract. Every import in every .py file is found with `ast`, including imports inside
-functions and under `if TYPE_CHECKING:`, relative imports, and string-literal
-`importlib.import_module(...)` calls.
+contract imports nothing of the project, and drivers nothing either; server reaches the
+hardware only through drivers.interfaces and the backend factory (drivers.backends),
+directly and through every module it imports in turn; console and recordings are bus
+clients that know only the contract; nothing imports the command line (biartic) but
+its own modules and the tests of it. Every import in every .py file is found with `ast`,
+including imports inside functions and under `if TYPE_CHECKING:`, relative imports, and
+string-literal `importlib.import_module(...)` calls.
 """
 
 from __future__ import annotations
@@ -28,13 +30,18 @@ class Rule:
     """Project modules (and their submodules) this package may import, besides itself."""
 
 
+SERVER_DRIVERS = ("drivers.interfaces", "drivers.backends")
+"""All of drivers the server may name: the device interfaces and the backend factory."""
+
 RULES = (
     Rule("contract", allowed=()),
     Rule("drivers", allowed=()),
-    Rule("server", allowed=("drivers", *CONTRACT)),
+    Rule("server", allowed=(*SERVER_DRIVERS, *CONTRACT)),
     Rule("console", allowed=CONTRACT),
     Rule("recordings", allowed=CONTRACT),
+    Rule("bench", allowed=("contract", "drivers", "server", "console", "recordings", "bench")),
 )
+"""bench may use anything but the command line: it starts that as a process."""
 
 
 @dataclass(frozen=True)
@@ -138,6 +145,88 @@ def test_the_scan_sees_the_project_imports() -> None:
     assert any(_is_within(m, "server") for m in found)
 
 
+def _all_modules() -> dict[str, Path]:
+    """Every module of the project's packages, by name."""
+    modules = {}
+    for package in PROJECT:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            modules[_module_name(path, ROOT)] = path
+    return modules
+
+
+def _graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+    """module -> the project modules it imports (a `from pkg import name` that names a
+    function resolves to pkg)."""
+    graph: dict[str, set[str]] = {}
+    for module, path in modules.items():
+        targets = set()
+        for _, name in imports_of(path.read_text(encoding="utf-8"), path, module):
+            target = name
+            while target and target not in modules:
+                target = target.rpartition(".")[0]
+            if target:
+                targets.add(target)
+        graph[module] = targets
+    return graph
+
+
+def chains_into_drivers(graph: dict[str, set[str]], start: str) -> list[list[str]]:
+    """Import chains from `start` through the project that reach a drivers module other
+    than the interfaces and the factory; the factory itself is not followed."""
+    found: list[list[str]] = []
+    seen = {start}
+    stack = [[start]]
+    while stack:
+        chain = stack.pop()
+        for target in sorted(graph.get(chain[-1], ())):
+            if target in seen:
+                continue
+            seen.add(target)
+            if any(_is_within(target, allowed) for allowed in SERVER_DRIVERS):
+                continue  # the boundary: what lies behind it is the backends' business
+            if _is_within(target, "drivers"):
+                found.append([*chain, target])
+                continue
+            stack.append([*chain, target])
+    return found
+
+
+def test_server_reaches_drivers_only_through_interfaces_and_factory_transitively() -> None:
+    modules = _all_modules()
+    graph = _graph(modules)
+    server = [m for m in modules if _is_within(m, "server")]
+    assert len(server) > 20
+    bad = [" -> ".join(chain) for m in server for chain in chains_into_drivers(graph, m)]
+    assert not bad, "server reaches drivers past its boundary:\n" + "\n".join(bad)
+
+
+def test_the_transitive_check_follows_chains_and_stops_at_the_factory() -> None:
+    graph = {
+        "server.a": {"server.b", "drivers.backends"},
+        "server.b": {"contract.c"},
+        "contract.c": {"drivers.sim.rig"},
+        "drivers.backends": {"drivers.sim.backend"},
+    }
+    assert chains_into_drivers(graph, "server.a") == [
+        ["server.a", "server.b", "contract.c", "drivers.sim.rig"]
+    ]
+    del graph["contract.c"]
+    assert chains_into_drivers(graph, "server.a") == []
+
+
+def test_nothing_but_the_command_line_and_its_tests_imports_it() -> None:
+    modules = _all_modules()
+    graph = _graph(modules)
+    bad = sorted(
+        f"{module} imports {target}"
+        for module, targets in graph.items()
+        if not _is_within(module, "biartic")
+        for target in targets
+        if _is_within(target, "biartic")
+    )
+    assert not bad, "\n".join(bad)
+
+
 # --- the checker itself -----------------------------------------------------------------
 
 CHECKER_CASES = [
@@ -152,6 +241,9 @@ CHECKER_CASES = [
     ("drivers/x.py", "import importlib\nimportlib.import_module('tools.fit')\n", "tools.fit"),
     ("server/x.py", "from console import viewer\n", "console.viewer"),
     ("server/x.py", "from biartic import cli\n", "biartic.cli"),
+    ("server/x.py", "from drivers.sim.rig import SimulatedRig\n", "drivers.sim.rig.SimulatedRig"),
+    ("server/x.py", "from drivers.params import shank_imu\n", "drivers.params.shank_imu"),
+    ("bench/x.py", "from biartic.cli import main\n", "biartic.cli.main"),
     ("console/x.py", "from drivers.interfaces import ImuSample\n", "drivers.interfaces.ImuSample"),
     ("console/x.py", "import server\n", "server"),
     ("recordings/x.py", "from biartic import cli\n", "biartic.cli"),
@@ -181,7 +273,8 @@ def test_checker_reports_file_line_and_import(relative: str, source: str, module
     [
         ("drivers/sim/x.py", "from drivers.interfaces import MotorDrive\nimport numpy\n"),
         ("drivers/sim/x.py", "from . import devices\nfrom ..params import shank_imu\n"),
-        ("server/x.py", "from drivers.sim.rig import SimulatedRig\n"),
+        ("server/x.py", "from drivers.interfaces import RigBackend\n"),
+        ("server/x.py", "from drivers.backends import open_backend\n"),
         ("server/x.py", "from contract.messages import TelemetrySample\nimport control\n"),
         ("server/x.py", "from contract import metrics\n"),
         ("server/control/x.py", "from ..normative import curves\nfrom .design import zoh\n"),
