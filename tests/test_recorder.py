@@ -40,6 +40,16 @@ def _seqs(samples: list[dict[str, object]]) -> list[int]:
     return [int(str(s["seq"])) for s in samples]
 
 
+MOTOR_STATE_FIELDS = (
+    "prosthesis_motor_angle_rad",
+    "prosthesis_motor_velocity_rad_s",
+    "prosthesis_current_measured_A",
+    "bowden_motor_angle_rad",
+    "bowden_motor_velocity_rad_s",
+    "bowden_current_measured_A",
+)
+
+
 def _recorder_status(collector: Collector) -> dict[str, object] | None:
     statuses = collector.snapshot()
     return statuses[-1] if statuses else None
@@ -106,6 +116,12 @@ def test_up_record_writes_a_session_with_every_tick(tmp_path: Path) -> None:
     live = {int(str(s["seq"])): s for s in telemetry.snapshot()}
     for sample in recorded.samples[:: len(seqs) // 50]:
         assert live[sample.seq]["ankle_torque_Nm"] == sample.ankle_torque_Nm
+    # the drives' own motor-side state, for identification: carried and recorded alike
+    for name in MOTOR_STATE_FIELDS:
+        values = [getattr(sample, name) for sample in recorded.samples]
+        assert max(abs(v) for v in values) > 0.0, name
+        for sample in recorded.samples[:: len(seqs) // 50]:
+            assert live[sample.seq][name] == getattr(sample, name)
     assert recorded.events[0].state == "running"
     assert any(e.kind == "marker" and e.detail == "halfway there" for e in recorded.events)
     assert recorded.metadata["biartic.result"]["gaps"] == "0"

@@ -18,6 +18,7 @@ user_mass_kg = 72
 [safety]
 deadman_timeout_s = 2.0
 bowden_force_limit_N = 1500
+stall_limit_s = 0.05
 [sim]
 seed = 7
 mismatch = 0.1
@@ -37,6 +38,8 @@ def test_a_good_file_sets_rig_params_limits_and_sim(tmp_path: Path) -> None:
     assert spec.params.user_mass_kg == 72.0
     assert spec.limits.deadman_timeout_s == 2.0
     assert spec.limits.bowden_force_limit_N == 1500
+    assert spec.limits.stall_limit_s == 0.05
+    assert spec.drivers == "sim"
     assert (spec.seed, spec.mismatch) == (7, 0.1)
 
 
@@ -45,6 +48,9 @@ def test_a_good_file_sets_rig_params_limits_and_sim(tmp_path: Path) -> None:
     [
         ("[rig]\nname = 'has space'\n", "rig.name"),
         ("[rig]\ndrivers = 'usb'\n", "rig.drivers"),
+        ("[rig]\ndrivers = 3\n", "rig.drivers"),
+        ("[safety]\nstall_limit_s = 0\n", "safety.stall_limit_s"),
+        ("[safety]\nstall_limit_s = nan\n", "safety.stall_limit_s"),
         ("[rig]\ncolour = 'red'\n", "rig.colour"),
         ("[params]\nkappa = 1.7\n", "params.kappa"),
         ("[params]\nkappa = 'high'\n", "params.kappa"),
