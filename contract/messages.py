@@ -69,7 +69,12 @@ class LoopTiming(msgspec.Struct, frozen=True, kw_only=True):
 
 
 class ParamInfo(msgspec.Struct, frozen=True, kw_only=True):
-    """One operator parameter: its value, unit and allowed range."""
+    """One operator parameter: its value, unit and allowed range, and how to show it.
+
+    The server's parameter table says all of it; a console builds its controls from it.
+    The fields after `applied` came later: a message without them decodes to these
+    defaults.
+    """
 
     value: float
     unit: str
@@ -90,6 +95,16 @@ class ReplayInfo(msgspec.Struct, frozen=True, kw_only=True):
     position_s: float
     """The playhead: the `t_s` the replay has reached."""
     start_t_s: float
+    label: str = ""
+    """What a console calls it (with its unit); empty: unknown, use the name."""
+    step: float = 0.0
+    """A console control's step; 0: unknown."""
+    default: float | None = None
+    """The parameter table's default."""
+    slew_per_s: float | None = None
+    """Largest change the loop applies per second; None: at once (or unknown)."""
+    widget: str = "slider"
+    """`slider` over [min, max], or `number`: typed, and not clamped by the page."""
     """`t_s` of the file's first sample."""
     end_t_s: float
     """`t_s` of the file's last sample."""

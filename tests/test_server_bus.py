@@ -117,7 +117,11 @@ def test_params_get_lists_every_parameter_with_unit_and_range(server: ServerClie
         "user_mass_kg",
         "gait_speed_m_s",
     }
-    assert params["kappa"] == {"value": 0.3, "unit": "", "min": 0.0, "max": 1.0, "applied": 0.3}
+    assert params["kappa"] == {
+        "value": 0.3, "unit": "", "min": 0.0, "max": 1.0, "applied": 0.3,
+        "label": "Allocation κ", "step": 0.01, "default": 0.3, "slew_per_s": 0.5,
+        "widget": "slider",
+    }  # fmt: skip
     assert params["user_mass_kg"]["unit"] == "kg"
     assert params["gait_speed_m_s"]["min"] == 0.3
 

@@ -18,9 +18,14 @@ from hypothesis import strategies as st
 
 from contract.messages import TelemetrySample
 from server.loop_stats import LoopStats
-from server.params import PARAM_SPECS, ParamUpdateError, apply_update, decode_update
+from server.params import (
+    PARAM_SPECS,
+    ControlParams,
+    ParamUpdateError,
+    apply_update,
+    decode_update,
+)
 from server.realtime import CPU_LATENCY_DEVICE, DeadlineClock
-from server.stack import ControlParams
 from server.telemetry_ring import (
     COMPUTE_COLUMN,
     ESTOP_REQUESTS,

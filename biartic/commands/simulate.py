@@ -23,6 +23,7 @@ from contract.report import report_lines
 from recordings.session_writer import SessionWriter
 from server.normative import ReferenceCurveError
 from server.simulate import (
+    SIMULATION_RANGES,
     SimulationConfig,
     SimulationConfigError,
     SimulationResult,
@@ -48,6 +49,12 @@ RECORD_BATCH_TICKS = 1000
 """Samples per `SessionWriter.add_samples` call when recording a run."""
 
 
+def _range(field: str) -> str:
+    """A field's accepted range for its help, from SIMULATION_RANGES (the parameter table)."""
+    low, high, _ = SIMULATION_RANGES[field]
+    return f"{low:g}-{high:g}"
+
+
 def register(subparsers: Subparsers) -> None:
     d = SimulationConfig()
     parser = subparsers.add_parser(
@@ -56,16 +63,36 @@ def register(subparsers: Subparsers) -> None:
         description="Walk the simulated rig with the control stack and report tracking.",
     )
     add = parser.add_argument
-    add("--speed", type=finite_float, default=d.speed_m_s, help="gait speed in m/s (0.3-2)")
-    add("--kappa", type=finite_float, default=d.kappa, help="Bowden share of M_ref (0-1)")
+    add(
+        "--speed",
+        type=finite_float,
+        default=d.speed_m_s,
+        help=f"gait speed in m/s ({_range('speed_m_s')})",
+    )
+    add(
+        "--kappa",
+        type=finite_float,
+        default=d.kappa,
+        help=f"Bowden share of M_ref ({_range('kappa')})",
+    )
     add(
         "--stiffness",
         type=finite_float,
         default=d.stiffness_Nm_per_rad_kg,
-        help="k_A per user mass in Nm/rad/kg (0-10)",
+        help=f"k_A per user mass in Nm/rad/kg ({_range('stiffness_Nm_per_rad_kg')})",
     )
-    add("--mass", type=finite_float, default=d.mass_kg, help="user mass in kg (30-200)")
-    add("--duration", type=finite_float, default=d.duration_s, help="simulated s (1-3600)")
+    add(
+        "--mass",
+        type=finite_float,
+        default=d.mass_kg,
+        help=f"user mass in kg ({_range('mass_kg')})",
+    )
+    add(
+        "--duration",
+        type=finite_float,
+        default=d.duration_s,
+        help=f"simulated s ({_range('duration_s')})",
+    )
     add(
         "--controller",
         choices=[kind.value for kind in ControllerKind],
@@ -76,14 +103,15 @@ def register(subparsers: Subparsers) -> None:
         "--mismatch",
         type=finite_float,
         default=d.mismatch,
-        help="plant parameters off nominal by up to this fraction (0-0.5)",
+        help=f"plant parameters off nominal by up to this fraction ({_range('mismatch')})",
     )
     add("--seed", type=whole_number, default=d.seed, help="seed of the simulated rig")
     add(
         "--loading-factor",
         type=finite_float,
         default=d.loading_factor,
-        help="share of the normative moment the wearer loads the foot with (0-1.5)",
+        help="share of the normative moment the wearer loads the foot with "
+        f"({_range('loading_factor')})",
     )
     add("--reference-csv", type=Path, default=None, help="own ankle reference curves (CSV)")
     add(
