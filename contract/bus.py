@@ -72,6 +72,11 @@ class RigKeys:
         return self._key("design")
 
     @property
+    def description(self) -> str:
+        """Queryable: what the rig is (contract.description.RigDescription)."""
+        return self._key("description")
+
+    @property
     def recorder(self) -> str:
         """Queryable of the rig's recorder: record on or off, the operator's notes."""
         return self._key("recorder")

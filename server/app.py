@@ -3,9 +3,9 @@
 `ControlServer.run()` starts the loop process (server/loop_process.py), opens one Zenoh
 session with biartic's explicit configuration, and serves the bus contract of
 docs/bus.md under biartic/<rig>/: telemetry (every tick, and batched:
-server/telemetry_pump.py), status (twice a second),
-events, the params and command queryables, the liveliness token, and the consoles'
-heartbeats for the deadman. Everything here runs off the loop's critical path: the
+server/telemetry_pump.py), status (twice a second), events, the params, command,
+design and description queryables, the liveliness token, and the consoles' heartbeats
+for the deadman. Everything here runs off the loop's critical path: the
 loop only writes shared memory and answers its inbox between ticks.
 SIGINT and SIGTERM stop the rig (zero current), close the session and return.
 Dataflow position: the server process around the loop.
@@ -29,10 +29,21 @@ import zenoh
 
 from contract.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
 from contract.messages import Event, Reply, Status
+from drivers.params.ankle_prosthesis import AnkleProsthesisParams
+from drivers.params.bowden_actuator import BowdenActuatorParams
 from drivers.sim.faults import InjectedFault
+from drivers.sim.wearer_params import WearerParams
+from server.description import describe_rig, wearer_segments
 from server.loop_process import run_loop_process
 from server.loop_stats import LoopStats
-from server.params import ParamUpdateError, apply_update, decode_update, describe
+from server.params import (
+    PARAM_TABLE,
+    ParamUpdateError,
+    apply_update,
+    check_params,
+    decode_update,
+    describe,
+)
 from server.rig_loop import COMMANDS, RigSpec, prepare_change
 from server.telemetry_pump import TelemetryPump
 from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
@@ -92,6 +103,15 @@ class ControlServer:
         self.spec = options.spec
         self.keys = RigKeys(self.spec.rig)
         self.params = self.spec.params
+        self.param_table = self.spec.param_table
+        narrower = self.param_table.narrowing_problems(PARAM_TABLE)
+        if narrower:
+            raise ParamUpdateError(narrower)
+        check_params(self.params, self.param_table)
+        self.description = describe_rig(
+            AnkleProsthesisParams(), BowdenActuatorParams(), wearer_segments(WearerParams())
+        )
+        """What the rig is (biartic/<rig>/description): the nominal devices' geometry."""
         self.state = "idle"
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None
@@ -198,6 +218,7 @@ class ControlServer:
         params = session.declare_queryable(keys.params, self._on_params_query)
         command = session.declare_queryable(keys.command, self._on_command_query)
         design = session.declare_queryable(keys.design, self._on_design_query)
+        description = session.declare_queryable(keys.description, self._on_description_query)
         heartbeats = session.declare_subscriber(keys.heartbeats, self._on_heartbeat)
         alive = session.liveliness().declare_token(keys.alive)
         self._threads = [
@@ -227,6 +248,7 @@ class ControlServer:
         params.undeclare()  # type: ignore[no-untyped-call]
         command.undeclare()  # type: ignore[no-untyped-call]
         design.undeclare()  # type: ignore[no-untyped-call]
+        description.undeclare()  # type: ignore[no-untyped-call]
         heartbeats.undeclare()  # type: ignore[no-untyped-call]
 
     def _shutdown(self) -> None:
@@ -267,7 +289,7 @@ class ControlServer:
             server_version=SERVER_VERSION,
             state=self.state,
             faults=list(self.faults),
-            params=describe(self.params, self._ring.read_applied() or None),
+            params=describe(self.params, self._ring.read_applied() or None, self.param_table),
             seq=self._pump.seq if self._pump is not None else 0,
             uptime_s=now - self._started_s,
             loop_last_second=self.stats.last_second(),
@@ -368,6 +390,9 @@ class ControlServer:
     def _on_design_query(self, query: zenoh.Query) -> None:
         query.reply(self.keys.design, msgspec.json.encode(self.design))
 
+    def _on_description_query(self, query: zenoh.Query) -> None:
+        query.reply(self.keys.description, msgspec.json.encode(self.description))
+
     def _on_params_query(self, query: zenoh.Query) -> None:
         payload = _payload(query)
         if payload and str(query.key_expr) != self.keys.params:
@@ -377,7 +402,7 @@ class ControlServer:
         with self._params_lock:
             if payload:
                 try:
-                    new = apply_update(self.params, decode_update(payload))
+                    new = apply_update(self.params, decode_update(payload), self.param_table)
                 except ParamUpdateError as error:
                     query.reply_err(
                         msgspec.json.encode({"error": str(error), "fields": error.problems})
@@ -389,7 +414,7 @@ class ControlServer:
                     query.reply_err(msgspec.json.encode(body_err))
                     return
                 self.params = new
-            body = describe(self.params, self._ring.read_applied() or None)
+            body = describe(self.params, self._ring.read_applied() or None, self.param_table)
         query.reply(self.keys.params, msgspec.json.encode(body))
 
     # deadman ----------------------------------------------------------------------------
