@@ -9,7 +9,9 @@ callback checks its client anyway, so a hand-made websocket client gets nowhere.
 The console is one view: an operator's "Rig" dropdown (console/rig_list.py) re-targets
 it, for every browser, at another rig whose liveliness token is on the bus, a live
 server's or a replay's. A replay (`Status.replay` set) gets the "Replay" folder
-(console/replay_panel.py) instead of the live rig's buttons.
+(console/replay_panel.py) instead of the live rig's buttons. What is drawn is the rig's
+own: the leg's geometry and the plots from its description (biartic/<rig>/description;
+the nominal rig's for a rig without one), the parameters' controls from its status.
 
 E-STOP never waits behind a slider: viser sends a panel's GUI input through one 50 ms
 throttle that keeps only the latest message, so the E-STOP button lives in a panel of
@@ -37,6 +39,7 @@ from console.rig_client import RigClient
 from console.rig_list import LiveRigs, RigPicker, rig_choices
 from console.status_view import details_markdown, events_markdown, status_html, status_view
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+from contract.description import RigDescription
 from contract.messages import RecorderStatus, Status
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
@@ -88,11 +91,14 @@ class Console:
         self.details = gui.add_markdown("waiting for the server…", order=1)
         self.events = gui.add_markdown("*no events yet*", order=20)
         self.plots_panel = gui.add_panel()
-        with self.plots_panel.add_tab("Live plots"):
-            self.plots = Plots(gui, self.rig.window, options.window_s)
+        plots_tab = self.plots_panel.add_tab("Live plots")
+        self.plots = Plots(gui, plots_tab, self.rig.window, options.window_s)
         self.plots_panel.dock_left()
         self.plots_panel.set_width(560)
-        self.leg = LegScene(self.server.scene)
+        self._nominal = RigDescription()
+        self.description = self._nominal
+        """What the leg and the plots are drawn for: the rig's, or the nominal rig's."""
+        self.leg = LegScene(self.server.scene, self.description.geometry)
         self.operators: dict[int, Operator] = {}
         self._lock = threading.Lock()
         self._switch_lock = threading.Lock()
@@ -224,6 +230,7 @@ class Console:
         last = time.monotonic()
         while not self._stop.wait(_SCENE_PERIOD_S):
             now = time.monotonic()
+            self._follow_description(self.rig.description)
             latest = self.rig.latest
             status = self.rig.status
             # one group of messages per frame: the browsers apply it at once, and viser's
@@ -236,6 +243,16 @@ class Console:
             if now >= self._next_status_s:
                 self._next_status_s = now + _STATUS_PERIOD_S
                 self._refresh_status(status)
+
+    def _follow_description(self, described: RigDescription | None) -> None:
+        """Draw the rig as it describes itself; a rig without a description as nominal."""
+        description = self._nominal if described is None else described
+        if description is self.description:
+            return
+        self.description = description
+        with self.server.atomic():
+            self.leg.set_geometry(description.geometry)
+            self.plots.show(description.plots)
 
     def _refresh_status(self, status: Status | None) -> None:
         view = status_view(

@@ -1,8 +1,9 @@
 """Geometry of the console's 3D leg, as pure functions: no viser, no state.
 
-Where the joints, the cable and the torque arcs are for given angles, torques and forces,
-and the constants they come from (console/leg_scene.py says where each was copied from).
-Kept apart from the scene so it is tested without a browser or a server.
+Where the joints, the cable and the torque arcs are for given angles, torques and forces.
+The rig's own dimensions (segment lengths, the cable's lever arms, the ankle's end stops)
+are the `RigGeometry` the server describes (contract/description.py); the constants here
+are the drawing's. Kept apart from the scene so it is tested without a browser or a server.
 Dataflow position: the console, under console/leg_scene.py.
 """
 
@@ -13,23 +14,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-THIGH_LENGTH_M = 0.45
-"""Hip to knee axis (drivers/sim/wearer_params.py, `thigh_length_m`)."""
-SHANK_LENGTH_M = 0.45
-"""Knee axis to ankle axis (drivers/sim/wearer_params.py, `shank_length_m`)."""
-R_ANKLE_M = 0.15
-"""The cable's ankle lever arm (drivers/params/bowden_actuator.py, `ankle_lever_arm_m`)."""
-R_KNEE_M = 0.06
-"""The cable's knee lever arm (drivers/params/bowden_actuator.py, `knee_lever_arm_m`)."""
-ANKLE_MIN_RAD = math.radians(-30.0)
-"""Plantarflexion end stop (drivers/params/ankle_prosthesis.py, `ankle_min_rad`)."""
-ANKLE_MAX_RAD = math.radians(22.0)
-"""Dorsiflexion end stop (drivers/params/ankle_prosthesis.py, `ankle_max_rad`)."""
+from contract.description import RigGeometry
 
-ANKLE_HEIGHT_M = 0.08
-"""Ankle axis above the sole."""
-HEEL_BEHIND_ANKLE_M = 0.06
-TOE_AHEAD_OF_ANKLE_M = 0.20
 HIP_HEIGHT_MIN_M = 0.90
 SHANK_LEAK_TIME_CONSTANT_S = 2.0
 MAX_STEP_S = 0.1
@@ -109,14 +95,15 @@ def _about_lateral(angle_rad: float) -> Vec:
 
 
 def leg_points(
-    thigh_angle_rad: float, knee_angle_rad: float, ankle_angle_rad: float
+    thigh_angle_rad: float, knee_angle_rad: float, ankle_angle_rad: float, geometry: RigGeometry
 ) -> dict[str, Vec]:
-    """Sagittal points of the leg relative to the hip (y = 0).
+    """Sagittal points of the leg relative to the hip (y = 0), for the rig's geometry.
 
     Keys: hip, knee, ankle, heel and toe (the sole's ends), cable_thigh (the orthosis
     bracket r_knee behind the knee axis) and cable_heel (the lever tip r_ankle behind
     the ankle axis).
     """
+    seg = geometry.segments
     shank = thigh_angle_rad - knee_angle_rad
     foot = shank + ankle_angle_rad
 
@@ -125,18 +112,29 @@ def leg_points(
         return origin[0] + dx, origin[1] + dz
 
     hip = (0.0, 0.0)
-    knee = at(hip, thigh_angle_rad, 0.0, -THIGH_LENGTH_M)
-    ankle = at(knee, shank, 0.0, -SHANK_LENGTH_M)
+    knee = at(hip, thigh_angle_rad, 0.0, -seg.thigh_length_m)
+    ankle = at(knee, shank, 0.0, -seg.shank_length_m)
     points = {
         "hip": hip,
         "knee": knee,
         "ankle": ankle,
-        "heel": at(ankle, foot, -HEEL_BEHIND_ANKLE_M, -ANKLE_HEIGHT_M),
-        "toe": at(ankle, foot, TOE_AHEAD_OF_ANKLE_M, -ANKLE_HEIGHT_M),
-        "cable_thigh": at(hip, thigh_angle_rad, -R_KNEE_M, -THIGH_LENGTH_M),
-        "cable_heel": at(ankle, foot, -R_ANKLE_M, 0.0),
+        "heel": at(ankle, foot, -seg.heel_behind_ankle_m, -seg.ankle_height_m),
+        "toe": at(ankle, foot, seg.toe_ahead_of_ankle_m, -seg.ankle_height_m),
+        "cable_thigh": at(hip, thigh_angle_rad, -geometry.knee_lever_arm_m, -seg.thigh_length_m),
+        "cable_heel": at(ankle, foot, -geometry.ankle_lever_arm_m, 0.0),
     }
     return {name: np.array([x, 0.0, z]) for name, (x, z) in points.items()}
+
+
+def drawn_ankle_rad(ankle_angle_rad: float, geometry: RigGeometry) -> float:
+    """The ankle angle as drawn: a reading beyond an end stop is drawn at the stop."""
+    return min(max(ankle_angle_rad, geometry.ankle_min_rad), geometry.ankle_max_rad)
+
+
+def at_end_stop(ankle_angle_rad: float, geometry: RigGeometry) -> bool:
+    """The reading is at an end stop (within 0.01 rad) or beyond: the joint is drawn red."""
+    low, high = geometry.ankle_min_rad + 0.01, geometry.ankle_max_rad - 0.01
+    return not low < ankle_angle_rad < high
 
 
 def cable_color(force_N: float) -> Rgb:

@@ -9,18 +9,22 @@ World frame: +x anterior (the walking direction), +z up, the sagittal plane is x
 the camera looks from -y, so the wearer walks to the right of the screen and angles
 that turn x towards z (counter-clockwise on the screen) are positive segment angles.
 
-Geometry (metres), with the rig's values copied since the console may not import them:
+Geometry (metres): the rig's, as its server describes it (`RigGeometry` of
+contract/description.py; the nominal rig's until it answers, and for a rig without a
+description); `set_geometry` rebuilds the leg for another one. Its parts, sized from
+the geometry: console/leg_parts.py.
 
-- hip to knee axis 0.45, knee axis to ankle axis 0.45 (`thigh_length_m`,
-  `shank_length_m` of drivers/sim/wearer_params.py);
-- ankle axis 0.08 above the sole; the shoe runs from 0.06 behind to 0.20 ahead of the
-  axis (0.26 long), perpendicular to the shank at alpha = 0;
-- the cable's heel end is the tip of a lever r_ankle = 0.15 behind the ankle axis, at the
-  axis' level, and its thigh end is a bracket of the knee orthosis r_knee = 0.06 behind
-  the knee axis, at the axis' level (`ankle_lever_arm_m`, `knee_lever_arm_m` of
-  drivers/params/bowden_actuator.py): for a cable along the shank those are its moment
-  arms, and knee flexion or plantarflexion shortens its path as x_L does in
-  docs/conventions.md;
+- hip to knee axis and knee axis to ankle axis: `thigh_length_m`, `shank_length_m`
+  (0.45 and 0.45 on the nominal rig);
+- the ankle axis `ankle_height_m` above the sole; the shoe runs from
+  `heel_behind_ankle_m` behind to `toe_ahead_of_ankle_m` ahead of the axis (0.06 and
+  0.20), perpendicular to the shank at alpha = 0;
+- the cable's heel end is the tip of a lever r_ankle (`ankle_lever_arm_m`, 0.15) behind
+  the ankle axis, at the axis' level, and its thigh end is a bracket of the knee orthosis
+  r_knee (`knee_lever_arm_m`, 0.06) behind the knee axis, at the axis' level: for a cable
+  along the shank those are its moment arms, and knee flexion or plantarflexion shortens
+  its path as x_L does in docs/conventions.md;
+- the ankle is drawn within its end stops (`ankle_min_rad`, `ankle_max_rad`), red at them;
 - the cable, its lever and bracket lie 0.075 lateral (camera side) of the leg's midplane,
   and the torque arcs 0.11, so the segments do not hide them.
 
@@ -42,30 +46,21 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 import viser
 
 from console.leg_geometry import (
-    _ALUMINIUM,
     _ANKLE_AT_STOP,
     _ANKLE_OK,
     _ANKLE_TORQUE,
     _CABLE_SLACK,
-    _CARBON,
     _DARK,
     _KNEE_TORQUE,
-    _ORTHOSIS,
     _PELVIS_OFFSET_M,
-    _SHOE,
     _SHORTS,
-    _SKIN,
     ANKLE_ARC_RADIUS_M,
-    ANKLE_HEIGHT_M,
-    ANKLE_MAX_RAD,
-    ANKLE_MIN_RAD,
     ARC_Y_M,
     ARROW_HEAD_M,
     BELT_LENGTH_M,
@@ -78,71 +73,41 @@ from console.leg_geometry import (
     CABLE_SLACK_FORCE_N,
     CABLE_TAUT_FORCE_N,
     CABLE_Y_M,
-    HEEL_BEHIND_ANKLE_M,
     HIP_HEIGHT_MIN_M,
     KNEE_ARC_RADIUS_M,
     MAX_STEP_S,
-    R_ANKLE_M,
-    R_KNEE_M,
     SHANK_ANGLE_LIMIT_RAD,
     SHANK_LEAK_TIME_CONSTANT_S,
-    SHANK_LENGTH_M,
     SIDE_VIEW_FOV_RAD,
     SIDE_VIEW_LOOK_AT_M,
     STRIPE_COUNT,
     STRIPE_SPACING_M,
-    THIGH_LENGTH_M,
-    TOE_AHEAD_OF_ANKLE_M,
     TORQUE_HIDDEN_BELOW_NM,
     Rgb,
     Vec,
     _about_lateral,
+    at_end_stop,
     cable_color,
     cable_piece_poses,
     cable_points,
+    drawn_ankle_rad,
     leg_points,
     side_view_position,
     torque_arc,
 )
+from console.leg_parts import (
+    LATERAL_AXIS,
+    ORIGIN,
+    TREADMILL_PARTS,
+    add_part,
+    box_mesh,
+    cylinder_mesh,
+    foot_parts,
+    shank_parts,
+    thigh_parts,
+)
+from contract.description import RigGeometry
 from contract.messages import TelemetrySample
-
-
-def _box_mesh(
-    size_x: float, size_y: float, size_z: float
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint32]]:
-    """Vertices and outward-wound faces of a box centred on the origin."""
-    corners = np.array(
-        [[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)],
-        dtype=np.float32,
-    ) * np.array([size_x, size_y, size_z], dtype=np.float32)
-    faces = np.array(
-        [
-            [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5],  # -x, +x
-            [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],  # -y, +y
-            [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3],  # -z, +z
-        ],
-        dtype=np.uint32,
-    )  # fmt: skip
-    return corners, faces
-
-
-def _cylinder_mesh(
-    radius: float, height: float, segments: int
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint32]]:
-    """Vertices and outward-wound faces of a closed cylinder along z, centred on the origin."""
-    angles = np.arange(segments) * (2.0 * math.pi / segments)
-    ring = np.stack([radius * np.cos(angles), radius * np.sin(angles)], axis=1)
-    bottom = np.column_stack([ring, np.full(segments, -height / 2.0)])
-    top = np.column_stack([ring, np.full(segments, height / 2.0)])
-    centres = np.array([[0.0, 0.0, -height / 2.0], [0.0, 0.0, height / 2.0]])
-    vertices = np.vstack([bottom, top, centres]).astype(np.float32)
-    low, high = 2 * segments, 2 * segments + 1
-    faces = []
-    for i in range(segments):
-        j = (i + 1) % segments
-        faces += [[i, j, segments + j], [i, segments + j, segments + i]]  # the side
-        faces += [[low, j, i], [high, segments + i, segments + j]]  # the two caps
-    return vertices, np.array(faces, dtype=np.uint32)
 
 
 def _finite(value: float, last: float) -> float:
@@ -188,77 +153,6 @@ _KNEE_ARC = (KNEE_ARC_RADIUS_M, 0.0)
 """Radius and start angle of the knee torque arc: from the front of the knee."""
 _ANKLE_ARC = (ANKLE_ARC_RADIUS_M, math.pi / 2.0)
 """Radius and start angle of the ankle torque arc: from the pylon above the ankle."""
-_LATERAL_AXIS = (math.cos(math.pi / 4.0), math.sin(math.pi / 4.0), 0.0, 0.0)
-"""wxyz turning a cylinder's axis (local z) onto y, for hinges and axles."""
-
-
-Shape = Literal["box", "cylinder", "sphere"]
-Part = tuple[str, Shape, tuple[float, ...], Rgb, tuple[float, float, float], bool]
-"""name, shape, size (box: x, y, z; cylinder: radius, height; sphere: radius), colour,
-position in the parent frame, and whether a cylinder's axis is turned onto y."""
-
-_O = (0.0, 0.0, 0.0)
-_ORTHOSIS_Y_M = CABLE_Y_M + 0.004
-"""The orthosis' side bars and hinge, just inside the cable."""
-_SHOE_LENGTH_M = HEEL_BEHIND_ANKLE_M + TOE_AHEAD_OF_ANKLE_M
-_SHOE_X_M = (TOE_AHEAD_OF_ANKLE_M - HEEL_BEHIND_ANKLE_M) / 2.0
-_TREADMILL_PARTS: tuple[Part, ...] = (
-    ("frame", "box", (BELT_LENGTH_M + 0.16, BELT_WIDTH_M + 0.12, 0.08), (120, 124, 130),
-     (0.0, 0.0, -0.065), False),
-    ("belt", "box", (BELT_LENGTH_M, BELT_WIDTH_M, 0.02), (38, 38, 42), (0.0, 0.0, -0.01), False),
-    ("roller_front", "cylinder", (0.03, BELT_WIDTH_M + 0.02), (90, 92, 96),
-     (BELT_LENGTH_M / 2, 0.0, -0.02), True),
-    ("roller_rear", "cylinder", (0.03, BELT_WIDTH_M + 0.02), (90, 92, 96),
-     (-BELT_LENGTH_M / 2, 0.0, -0.02), True),
-)  # fmt: skip
-_THIGH_PARTS: tuple[Part, ...] = (
-    ("hip", "sphere", (0.069,), _SHORTS, _O, False),
-    ("shorts", "cylinder", (0.069, 0.16), _SHORTS, (0.0, 0.0, -0.08), False),
-    ("segment", "cylinder", (0.062, THIGH_LENGTH_M - 0.04), _SKIN,
-     (0.0, 0.0, -THIGH_LENGTH_M / 2), False),
-    ("cuff", "cylinder", (0.07, 0.1), _ORTHOSIS, (0.0, 0.0, -THIGH_LENGTH_M + 0.18), False),
-    ("bar", "box", (0.025, 0.01, 0.24), _ALUMINIUM,
-     (0.0, _ORTHOSIS_Y_M, -THIGH_LENGTH_M + 0.12), False),
-    ("bracket", "box", (R_KNEE_M + 0.01, 0.01, 0.02), _ALUMINIUM,
-     (-R_KNEE_M / 2, _ORTHOSIS_Y_M, -THIGH_LENGTH_M + 0.005), False),
-    ("cable_eyelet", "sphere", (0.012,), _DARK, (-R_KNEE_M, CABLE_Y_M, -THIGH_LENGTH_M), False),
-)  # fmt: skip
-_SHANK_PARTS: tuple[Part, ...] = (
-    ("knee", "sphere", (0.058,), _SKIN, _O, False),
-    ("hinge", "cylinder", (0.03, 0.02), _ALUMINIUM, (0.0, _ORTHOSIS_Y_M, 0.0), True),
-    ("bar", "box", (0.025, 0.01, 0.14), _ALUMINIUM, (0.0, _ORTHOSIS_Y_M, -0.07), False),
-    ("cuff", "cylinder", (0.062, 0.06), _ORTHOSIS, (0.0, 0.0, -0.1), False),
-    ("shell", "cylinder", (0.052, 0.2), _CARBON, (0.0, 0.0, -0.17), False),
-    ("sea", "box", (0.06, 0.075, 0.15), (80, 86, 98), (0.035, 0.0, -0.33), False),
-    ("motor", "cylinder", (0.026, 0.05), (45, 45, 50), (0.035, -0.05, -0.29), True),
-    ("spring", "cylinder", (0.012, 0.12), (230, 180, 40), (-0.018, 0.0, -0.36), False),
-    ("pylon", "cylinder", (0.017, 0.2), _ALUMINIUM, (0.0, 0.0, -SHANK_LENGTH_M + 0.1), False),
-)  # fmt: skip
-_FOOT_PARTS: tuple[Part, ...] = (
-    ("axle", "cylinder", (0.012, 2.0 * abs(CABLE_Y_M)), _ALUMINIUM, _O, True),
-    ("adapter", "box", (0.06, 0.06, 0.03), _CARBON, (0.0, 0.0, -0.025), False),
-    ("shoe", "box", (_SHOE_LENGTH_M, 0.1, 0.055), _SHOE,
-     (_SHOE_X_M, 0.0, -ANKLE_HEIGHT_M + 0.04), False),
-    ("sole", "box", (_SHOE_LENGTH_M + 0.005, 0.104, 0.014), (25, 25, 25),
-     (_SHOE_X_M, 0.0, -ANKLE_HEIGHT_M + 0.007), False),
-    ("lever", "box", (R_ANKLE_M, 0.012, 0.022), _ALUMINIUM, (-R_ANKLE_M / 2, CABLE_Y_M, 0.0),
-     False),
-    ("cable_eyelet", "sphere", (0.013,), _DARK, (-R_ANKLE_M, CABLE_Y_M, 0.0), False),
-)  # fmt: skip
-
-
-def _add_part(scene: viser.SceneApi, frame: str, part: Part) -> viser.SceneNodeHandle:
-    name, shape, size, colour, position, lateral = part
-    name = f"{frame}/{name}"
-    if shape == "box":
-        dimensions = (size[0], size[1], size[2])
-        return scene.add_box(name, color=colour, dimensions=dimensions, position=position)
-    if shape == "sphere":
-        return scene.add_icosphere(name, radius=size[0], color=colour, position=position)
-    wxyz = _LATERAL_AXIS if lateral else (1.0, 0.0, 0.0, 0.0)
-    return scene.add_cylinder(
-        name, radius=size[0], height=size[1], color=colour, wxyz=wxyz, position=position
-    )
 
 
 def _add_torque(
@@ -289,9 +183,11 @@ def _add_torque(
 class LegScene:
     """The leg on its treadmill in one viser scene, moved by telemetry samples."""
 
-    def __init__(self, scene: viser.SceneApi) -> None:
+    def __init__(self, scene: viser.SceneApi, geometry: RigGeometry | None = None) -> None:
         """Build every node once (lights, treadmill, thigh+orthosis, shank+prosthesis,
-        foot+shoe, cable, torque arrows)."""
+        foot+shoe, cable, torque arrows), for `geometry` (the nominal rig's if None)."""
+        self._scene = scene
+        self._geometry = RigGeometry() if geometry is None else geometry
         self._shank_rad = 0.0
         self._knee_rad = 0.0
         self._ankle_rad = 0.0
@@ -313,15 +209,30 @@ class LegScene:
         scene.add_light_directional("/leg_lights/back", intensity=0.7, position=(-2.0, 1.5, 1.0))
 
         self._build_treadmill(scene)
-        self._build_leg(scene)
+        self._build_leg(scene, self._geometry)
+        self._apply()
+
+    @property
+    def geometry(self) -> RigGeometry:
+        """The rig geometry the leg is drawn with."""
+        return self._geometry
+
+    def set_geometry(self, geometry: RigGeometry) -> None:
+        """Draw the leg of another rig (another server's description): rebuilt, same pose."""
+        if geometry == self._geometry:
+            return
+        self._geometry = geometry
+        for node in (self._pelvis, self._thigh, self._cable):
+            node.remove()  # with every node under it
+        self._build_leg(self._scene, geometry)
         self._apply()
 
     # building ---------------------------------------------------------------------------
 
     def _build_treadmill(self, scene: viser.SceneApi) -> None:
-        for part in _TREADMILL_PARTS:
-            _add_part(scene, "/treadmill", part)
-        vertices, faces = _box_mesh(0.025, BELT_WIDTH_M - 0.04, 0.004)
+        for part in TREADMILL_PARTS:
+            add_part(scene, "/treadmill", part)
+        vertices, faces = box_mesh(0.025, BELT_WIDTH_M - 0.04, 0.004)
         self._stripes = scene.add_batched_meshes_simple(
             "/treadmill/stripes",
             vertices,
@@ -334,31 +245,36 @@ class LegScene:
             lod="off",
         )
 
-    def _build_leg(self, scene: viser.SceneApi) -> None:
+    def _build_leg(self, scene: viser.SceneApi, g: RigGeometry) -> None:
         # the pelvis keeps its orientation, the segments are a chain of frames
-        self._pelvis = _add_part(
-            scene, "/leg", ("pelvis", "cylinder", (0.1, 0.3), _SHORTS, _O, True)
+        thigh, shank, r_knee = (
+            g.segments.thigh_length_m,
+            g.segments.shank_length_m,
+            g.knee_lever_arm_m,
+        )
+        self._pelvis = add_part(
+            scene, "/leg", ("pelvis", "cylinder", (0.1, 0.3), _SHORTS, ORIGIN, True)
         )
         self._thigh = scene.add_frame("/leg/thigh", show_axes=False)
         self._shank = scene.add_frame(
-            "/leg/thigh/shank", show_axes=False, position=(0.0, 0.0, -THIGH_LENGTH_M)
+            "/leg/thigh/shank", show_axes=False, position=(0.0, 0.0, -thigh)
         )
         self._foot = scene.add_frame(
-            "/leg/thigh/shank/foot", show_axes=False, position=(0.0, 0.0, -SHANK_LENGTH_M)
+            "/leg/thigh/shank/foot", show_axes=False, position=(0.0, 0.0, -shank)
         )
         for frame, parts in (
-            ("/leg/thigh", _THIGH_PARTS),
-            ("/leg/thigh/shank", _SHANK_PARTS),
-            ("/leg/thigh/shank/foot", _FOOT_PARTS),
+            ("/leg/thigh", thigh_parts(g)),
+            ("/leg/thigh/shank", shank_parts(g)),
+            ("/leg/thigh/shank/foot", foot_parts(g)),
         ):
             for part in parts:
-                _add_part(scene, frame, part)
+                add_part(scene, frame, part)
         self._ankle_housing = scene.add_cylinder(
             "/leg/thigh/shank/foot/housing",
             radius=0.03,
             height=0.09,
             color=_ANKLE_OK,
-            wxyz=_LATERAL_AXIS,
+            wxyz=LATERAL_AXIS,
         )
         # the Bowden sheath, from the bracket up the back of the thigh to the off-board
         # actuator; its pull on the inner cable ends at the bracket
@@ -366,8 +282,8 @@ class LegScene:
             "/leg/thigh/sheath",
             np.array(
                 [
-                    [-R_KNEE_M, CABLE_Y_M, -THIGH_LENGTH_M + 0.01],
-                    [-0.075, CABLE_Y_M, -THIGH_LENGTH_M + 0.2],
+                    [-r_knee, CABLE_Y_M, -thigh + 0.01],
+                    [-0.075, CABLE_Y_M, -thigh + 0.2],
                     [-0.085, CABLE_Y_M, -0.1],
                     [-0.16, CABLE_Y_M, 0.03],
                     [-0.32, CABLE_Y_M, 0.05],
@@ -380,7 +296,7 @@ class LegScene:
         # those every frame, while new geometry (a spline's points) waits for its UI to
         # re-render and so lags the leg on a busy page. The pieces are instances of one
         # batched mesh: a frame moves all of them with two messages, not eighteen.
-        vertices, faces = _cylinder_mesh(CABLE_RADIUS_M, CABLE_PIECE_LENGTH_M, 8)
+        vertices, faces = cylinder_mesh(CABLE_RADIUS_M, CABLE_PIECE_LENGTH_M, 8)
         self._cable = scene.add_batched_meshes_simple(
             "/leg/cable",
             vertices,
@@ -401,7 +317,7 @@ class LegScene:
             scene,
             "/leg/thigh/shank/ankle_torque",
             _ANKLE_TORQUE,
-            (0.0, ARC_Y_M, -SHANK_LENGTH_M),
+            (0.0, ARC_Y_M, -shank),
             _ANKLE_ARC,
         )
 
@@ -437,7 +353,7 @@ class LegScene:
         self._apply()
 
     def _apply(self) -> None:
-        ankle = min(max(self._ankle_rad, ANKLE_MIN_RAD), ANKLE_MAX_RAD)
+        ankle = drawn_ankle_rad(self._ankle_rad, self._geometry)
         points = self.joint_positions
         thigh = self.thigh_angle_rad
         self._thigh.position = points["hip"]
@@ -445,7 +361,7 @@ class LegScene:
         self._thigh.wxyz = _about_lateral(thigh)
         self._shank.wxyz = _about_lateral(-self._knee_rad)
         self._foot.wxyz = _about_lateral(ankle)
-        at_stop = not ANKLE_MIN_RAD + 0.01 < self._ankle_rad < ANKLE_MAX_RAD - 0.01
+        at_stop = at_end_stop(self._ankle_rad, self._geometry)
         self._ankle_housing.color = _ANKLE_AT_STOP if at_stop else _ANKLE_OK
 
         lateral = np.array([0.0, CABLE_Y_M, 0.0])
@@ -503,8 +419,8 @@ class LegScene:
     @property
     def joint_positions(self) -> dict[str, Vec]:
         """leg_points of the drawn pose, in world coordinates (hip raised as needed)."""
-        ankle = min(max(self._ankle_rad, ANKLE_MIN_RAD), ANKLE_MAX_RAD)
-        points = leg_points(self.thigh_angle_rad, self._knee_rad, ankle)
+        ankle = drawn_ankle_rad(self._ankle_rad, self._geometry)
+        points = leg_points(self.thigh_angle_rad, self._knee_rad, ankle, self._geometry)
         reach = -min(float(points["heel"][2]), float(points["toe"][2]))
         hip = np.array([0.0, 0.0, max(HIP_HEIGHT_MIN_M, reach)])
         return {name: point + hip for name, point in points.items()}

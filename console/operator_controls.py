@@ -1,8 +1,12 @@
 """One operator browser's controls: sliders, the mass, the buttons, and its E-STOP panel.
 
-Built per browser (client.gui), only for operators. A control's move becomes a params
-request; the control then shows what the server confirms, or snaps back to the server's
-value with the server's reason. Requests go through one worker per browser that sends
+Built per browser (client.gui), only for operators. The parameters' controls are the
+server's: one per `ParamInfo` of its status, in its order, with its label, range, step
+and kind (a slider, or a typed number the page does not clamp); they are built when the
+first status arrives and again when a status describes them differently (another rig,
+a restarted server with other limits). A control's move becomes a params request; the
+control then shows what the server confirms, or snaps back to the server's value with
+the server's reason. Requests go through one worker per browser that sends
 the newest value of each parameter, so a dragged slider never queues up stale ones.
 While the rig is a replay the buttons and the recorder's controls are hidden and the
 parameters only show the recorded values; E-STOP stays (a replay answers it with an
@@ -21,22 +25,31 @@ import viser
 
 from console.rig_client import RigClient
 from console.status_view import error_markdown
-from contract.messages import RecorderStatus, Status
+from contract.messages import ParamInfo, RecorderStatus, Status
 
-SLIDERS: tuple[tuple[str, str, float, float, float], ...] = (
-    ("kappa", "Allocation κ", 0.0, 1.0, 0.01),
-    ("ankle_stiffness_Nm_per_rad_kg", "Ankle stiffness k_A [Nm/rad/kg]", 0.0, 10.0, 0.1),
-    ("gait_speed_m_s", "Gait speed [m/s]", 0.3, 2.0, 0.05),
-)
-"""(parameter, label, min, max, step). The ranges are the server's (docs/bus.md); the
-server, not the slider, enforces them."""
-MASS = ("user_mass_kg", "User mass [kg]")
 BUTTONS = ("Start", "Stop", "Reset", "Marker")
 REPLAY_NOTE = "**Replay: controls of the live rig are off.**"
 
 
 NOTES_QUIET_S = 3.0
 """The notes follow the recorder again this long after this browser last edited them."""
+_STEPS_PER_RANGE = 100
+"""A parameter whose step the server does not say moves in hundredths of its range."""
+
+ParamInput = viser.GuiSliderHandle[float] | viser.GuiNumberHandle[float]
+ControlShape = tuple[str, str, str, float, float, float]
+"""(name, label, widget, min, max, step) of one parameter's control."""
+
+
+def control_shapes(params: dict[str, ParamInfo]) -> tuple[ControlShape, ...]:
+    """How each parameter of a status is shown: what the controls are built from."""
+    shapes = []
+    for name, info in params.items():
+        span = info.max - info.min
+        step = info.step if info.step > 0.0 else (span / _STEPS_PER_RANGE if span > 0.0 else 1.0)
+        widget = "number" if info.widget == "number" else "slider"
+        shapes.append((name, info.label or name, widget, info.min, info.max, step))
+    return tuple(shapes)
 
 
 class OperatorControls:
@@ -55,21 +68,20 @@ class OperatorControls:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         gui = client.gui
-        self.inputs: dict[str, viser.GuiSliderHandle[float] | viser.GuiNumberHandle[float]] = {}
+        self.inputs: dict[str, ParamInput] = {}
+        """The parameters' controls, built from the server's status (`show_server_values`)."""
+        self.shapes: tuple[ControlShape, ...] = ()
+        """What the controls were built from."""
         self.buttons: list[viser.GuiButtonHandle] = []
         self.live = True
         """False while the rig is a replay: nothing here but E-STOP is sent."""
-        with gui.add_folder("Controls", order=10):
-            self.replay_note = gui.add_markdown(REPLAY_NOTE, visible=False)
-            for name, label, low, high, step in SLIDERS:
-                slider = gui.add_slider(label, min=low, max=high, step=step, initial_value=low)
-                self._watch(name, slider)
-            # no min/max in the page: a typed value goes to the server, which decides
-            mass = gui.add_number(MASS[1], initial_value=85.0, step=0.5)
-            self._watch(MASS[0], mass)
-            self.error = gui.add_markdown("")
-            for label in BUTTONS:
-                button = gui.add_button(label)
+        # explicit orders: the parameters' controls come later, between note and error
+        self._folder = gui.add_folder("Controls", order=10)
+        with self._folder:
+            self.replay_note = gui.add_markdown(REPLAY_NOTE, visible=False, order=0)
+            self.error = gui.add_markdown("", order=2)
+            for k, label in enumerate(BUTTONS):
+                button = gui.add_button(label, order=3 + k)
                 button.on_click(self._on_button)
                 self.buttons.append(button)
         self.recording = gui.add_folder("Recording", order=11)
@@ -101,11 +113,34 @@ class OperatorControls:
         self._worker = threading.Thread(target=self._send_loop, daemon=True)
         self._worker.start()
 
-    def _watch(
-        self, name: str, handle: viser.GuiSliderHandle[float] | viser.GuiNumberHandle[float]
-    ) -> None:
-        self.inputs[name] = handle
+    def _build_inputs(self, params: dict[str, ParamInfo]) -> None:
+        """The parameters' controls as the server describes them; rebuilt when that changes."""
+        shapes = control_shapes(params)
+        if shapes == self.shapes:
+            return
+        gui = self.client.gui
+        inputs: dict[str, ParamInput] = {}
+        with self._folder:
+            for k, (name, label, widget, low, high, step) in enumerate(shapes):
+                value, order = params[name].value, 1 + k / 100
+                handle: ParamInput
+                if widget == "number":
+                    # no min/max in the page: a typed value goes to the server, which decides
+                    handle = gui.add_number(label, initial_value=value, step=step, order=order)
+                else:
+                    shown = min(max(value, low), high)
+                    handle = gui.add_slider(
+                        label, min=low, max=high, step=step, initial_value=shown, order=order
+                    )
+                handle.disabled = not self.live
+                self._watch(name, handle)
+                inputs[name] = handle
+        old, self.inputs, self.shapes = self.inputs, inputs, shapes
+        self.forget_pending()  # a value moved on the old controls is not for the new
+        for handle in old.values():
+            handle.remove()
 
+    def _watch(self, name: str, handle: ParamInput) -> None:
         def on_update(event: viser.GuiEvent[Any]) -> None:
             if event.client is None or not self._is_operator(event.client_id) or not self.live:
                 return  # our own echo of the server's value, not an operator, or a replay
@@ -161,7 +196,7 @@ class OperatorControls:
         self.replay_note.visible = not live
         for button in self.buttons:
             button.visible = live
-        for handle in self.inputs.values():
+        for handle in list(self.inputs.values()):
             handle.disabled = not live
         self.recording.visible = live
         self._show_error("")
@@ -192,13 +227,15 @@ class OperatorControls:
             self._show_error("" if answer.ok else f"Rejected: {answer.error}")
 
     def show_server_values(self, status: Status) -> None:
-        """Follow the server (changes from other consoles), except what is being sent."""
+        """Follow the server: its parameters' controls, and their values (changes from
+        other consoles), except what is being sent."""
+        self._build_inputs(status.params)
         self._show_values({name: info.value for name, info in status.params.items()})
 
     def _show_values(self, values: dict[str, float]) -> None:
         with self._lock:
             busy = set(self._pending) | self._in_flight
-        for name, handle in self.inputs.items():
+        for name, handle in list(self.inputs.items()):
             if name in values and name not in busy and handle.value != values[name]:
                 handle.value = values[name]  # type: ignore[misc]  # (viser's setter)
 

@@ -15,20 +15,8 @@ from numpy.typing import NDArray
 
 from contract.messages import TelemetrySample
 
-PLOTTED_FIELDS: tuple[str, ...] = (
-    "t_s",
-    "ankle_torque_ref_Nm",
-    "ankle_torque_Nm",
-    "prosthesis_torque_Nm",
-    "bowden_force_N",
-    "bowden_force_des_N",
-    "ankle_angle_rad",
-    "ankle_angle_ref_rad",
-    "knee_torque_Nm",
-    "gait_phase",
-    "tick_monotonic_ns",
-)
-"""The columns the plots read; M_B = r_ankle F_B is derived from bowden_force_N."""
+PLOTTED_FIELDS: tuple[str, ...] = TelemetrySample.__struct_fields__
+"""Every field of a sample (a flag as 0 or 1): a rig's plot groups may name any of them."""
 
 
 class RollingColumns:

@@ -1,11 +1,14 @@
-"""The five live plots over a rolling window, decimated with min/max for the screen.
+"""The live plots over a rolling window, decimated with min/max for the screen.
 
-"Ankle torque [Nm]" (M_ref, M_ankle, M_P, M_B = r_ankle F_B), "Ankle angle [deg]" (alpha,
-alpha_H), "Bowden force [N]" (desired, measured), "Knee torque [Nm]", "Gait phase [-]".
-Redrawn 8 times a second with 120 min/max buckets per series (240 points, float64 as
-viser sends them): about 1.9 kB per series and redraw, 11 series, about 250 kB/s.
-"Freeze plots" holds the picture. An empty window (a rig switch, a replay's seek before
-its next sample) empties the plots.
+Which plots there are is the rig's: the plot groups of its description
+(contract/description.py), the nominal rig's five until the server answers: "Ankle torque
+[Nm]" (M_ref, M_ankle, M_P, M_B = r_ankle F_B), "Ankle angle [deg]" (alpha, alpha_H),
+"Bowden force [N]" (desired, measured), "Knee torque [Nm]", "Gait phase [-]". Each series
+is a telemetry field times its scale; a field the console's telemetry does not have is
+left out. Redrawn 8 times a second with 120 min/max buckets per series (240 points,
+float64 as viser sends them): about 1.9 kB per series and redraw, 11 series, about
+250 kB/s. "Freeze plots" holds the picture. An empty window (a rig switch, a replay's
+seek before its next sample) empties the plots.
 Dataflow position: the console, between the rolling window and the page.
 """
 
@@ -17,52 +20,81 @@ import numpy as np
 import viser
 from viser import uplot
 
-from console.plot_buffer import RollingColumns, minmax_decimate
+from console.plot_buffer import PLOTTED_FIELDS, RollingColumns, minmax_decimate
+from contract.description import PlotGroup, PlotSeries, RigDescription
 
-R_ANKLE_M = 0.15
-"""The cable's ankle lever arm (drivers/params/bowden_actuator.py), for M_B = r F_B."""
 BUCKETS = 120
 REDRAW_PERIOD_S = 0.125
+_PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#999999")
+"""Colours of series whose group does not name one."""
 
-_PLOTS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
-    (
-        "Ankle torque [Nm]",
-        (("M_ref", "#222222"), ("M_ankle", "#1f77b4"), ("M_P", "#2ca02c"), ("M_B", "#d62728")),
-    ),
-    ("Ankle angle [deg]", (("alpha", "#1f77b4"), ("alpha_H", "#999999"))),
-    ("Bowden force [N]", (("F_B,des", "#999999"), ("F_B", "#d62728"))),
-    ("Knee torque [Nm]", (("M_knee", "#9467bd"),)),
-    ("Gait phase [-]", (("phase", "#ff7f0e"),)),
-)
+
+def drawable(groups: list[PlotGroup]) -> list[PlotGroup]:
+    """The groups with only the series the telemetry has; a group left empty goes."""
+    out = []
+    for group in groups:
+        series = [s for s in group.series if s.field in PLOTTED_FIELDS]
+        if series:
+            out.append(PlotGroup(title=group.title, unit=group.unit, series=series))
+    return out
+
+
+def _colour(series: PlotSeries, k: int) -> str:
+    return series.colour or _PALETTE[k % len(_PALETTE)]
 
 
 class Plots:
-    def __init__(self, gui: viser.GuiApi, window: RollingColumns, window_s: float) -> None:
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        container: viser.GuiTabHandle,
+        window: RollingColumns,
+        window_s: float,
+    ) -> None:
+        self._gui = gui
+        self._container = container
         self._window = window
         self._window_s = window_s
         self._next_s = 0.0
-        self.frozen = gui.add_checkbox("Freeze plots", initial_value=False)
+        with container:
+            self.frozen = gui.add_checkbox("Freeze plots", initial_value=False)
         self.handles: list[viser.GuiUplotHandle] = []
+        self.groups: list[PlotGroup] = []
+        """The plots on the page, in order."""
         self.newest_tick_ns = 0
         """tick_monotonic_ns of the newest sample drawn (for the console's bench)."""
-        empty = np.zeros(2, np.float32)
         self._blank = True
-        for title, series in _PLOTS:
-            handle = gui.add_uplot(
-                data=(empty, *(empty for _ in series)),
-                series=(
-                    uplot.Series(label="t [s]"),
-                    *(
-                        uplot.Series(label=name, stroke=colour, width=1.5)
-                        for name, colour in series
+        self.show(RigDescription().plots)  # the nominal rig's, until the rig says
+
+    def show(self, groups: list[PlotGroup]) -> None:
+        """Draw these plot groups (a rig's description) from now on; the same ones: nothing."""
+        groups = drawable(groups)
+        if groups == self.groups:
+            return
+        for handle in self.handles:
+            handle.remove()
+        self.handles = []
+        self.groups = groups
+        self._blank = True
+        empty = np.zeros(2, np.float32)
+        with self._container:
+            for group in groups:
+                handle = self._gui.add_uplot(
+                    data=(empty, *(empty for _ in group.series)),
+                    series=(
+                        uplot.Series(label="t [s]"),
+                        *(
+                            uplot.Series(label=series.label, stroke=_colour(series, k), width=1.5)
+                            for k, series in enumerate(group.series)
+                        ),
                     ),
-                ),
-                title=title,
-                scales={"x": uplot.Scale(time=False, auto=True)},
-                legend=uplot.Legend(show=True),
-                aspect=2.2,
-            )
-            self.handles.append(handle)
+                    title=f"{group.title} [{group.unit}]",
+                    scales={"x": uplot.Scale(time=False, auto=True)},
+                    legend=uplot.Legend(show=True),
+                    aspect=2.2,
+                )
+                self.handles.append(handle)
+        self._next_s = 0.0  # drawn at the next refresh
 
     def refresh(self, now_s: float) -> None:
         if now_s < self._next_s or self.frozen.value:
@@ -75,17 +107,9 @@ class Plots:
         self._blank = False
         i = self._window.index
         t = rows[:, i["t_s"]]
-        columns = (
-            (rows[:, i["ankle_torque_ref_Nm"]], rows[:, i["ankle_torque_Nm"]],
-             rows[:, i["prosthesis_torque_Nm"]], R_ANKLE_M * rows[:, i["bowden_force_N"]]),
-            (np.degrees(rows[:, i["ankle_angle_rad"]]),
-             np.degrees(rows[:, i["ankle_angle_ref_rad"]])),
-            (rows[:, i["bowden_force_des_N"]], rows[:, i["bowden_force_N"]]),
-            (rows[:, i["knee_torque_Nm"]],),
-            (rows[:, i["gait_phase"]],),
-        )  # fmt: skip
-        for handle, ys in zip(self.handles, columns, strict=True):
-            x, y = minmax_decimate(t, np.column_stack(ys), BUCKETS)
+        for handle, group in zip(self.handles, self.groups, strict=True):
+            ys = np.column_stack([s.scale * rows[:, i[s.field]] for s in group.series])
+            x, y = minmax_decimate(t, ys, BUCKETS)
             handle.data = (x, *(y[:, k] for k in range(y.shape[1])))
         newest = rows[-1, i["tick_monotonic_ns"]]
         self.newest_tick_ns = int(newest) if math.isfinite(newest) else 0
@@ -95,5 +119,5 @@ class Plots:
             return
         self._blank = True
         empty = np.zeros(0, np.float64)
-        for handle, (_, series) in zip(self.handles, _PLOTS, strict=True):
-            handle.data = (empty, *(empty for _ in series))
+        for handle, group in zip(self.handles, self.groups, strict=True):
+            handle.data = (empty, *(empty for _ in group.series))

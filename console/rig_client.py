@@ -9,6 +9,10 @@ when. `switch(rig)` re-targets the same session at another rig: the old declarat
 go, everything known about the old rig is forgotten, the new rig's are declared. Each
 declaration's callbacks carry the generation they were declared in, so a sample of the
 old rig that was already under way when the switch came is dropped.
+Each time the rig's liveliness token appears (a server starts, or the console turns to
+a rig), the client asks biartic/<rig>/description once, off Zenoh's callback threads;
+`description` is the answer, or None for a rig that gives none (a replay, an older
+server), which a console draws as the contract's nominal rig.
 When `seq` goes backwards or jumps forward by more than the plot window (a replay's
 seek, a server's restart), the rolling window is cleared and the events after the new
 position are dropped, so the plots and the events show only the new position's.
@@ -29,6 +33,7 @@ import zenoh
 
 from console.plot_buffer import RollingColumns
 from contract.bus import RigKeys, zenoh_config
+from contract.description import RigDescription
 from contract.messages import (
     Event,
     RecorderStatus,
@@ -97,6 +102,10 @@ class RigClient:
         self.recorder_received_s = 0.0
         self.events: collections.deque[Event] = collections.deque(maxlen=12)
         self.server_alive = False
+        self.description: RigDescription | None = None
+        """What the rig says it is; None until it answered (or when it has no answer)."""
+        self._describe = threading.Event()
+        """Set when a rig's token appeared: its description is to be asked for."""
         self._generation = 0
         self._declared: list[zenoh.Subscriber[None]] = []
         self._heartbeat: zenoh.Publisher | None = None
@@ -104,6 +113,8 @@ class RigClient:
         self._stop = threading.Event()
         self._beat = threading.Thread(target=self._beat_loop, daemon=True)
         self._beat.start()
+        self._describer = threading.Thread(target=self._describe_loop, daemon=True)
+        self._describer.start()
 
     @property
     def rig(self) -> str:
@@ -124,6 +135,7 @@ class RigClient:
         self.recorder_received_s = 0.0
         self.events.clear()
         self.server_alive = False
+        self.description = None
         self.window.clear()
 
     def _declare(self, keys: RigKeys, generation: int) -> None:
@@ -244,6 +256,8 @@ class RigClient:
             self.server_alive = alive
             if not alive:
                 self.status = None
+        if alive:  # a get from Zenoh's own callback thread could wait on itself
+            self._describe.set()
 
     def _beat_loop(self) -> None:
         while not self._stop.wait(_HEARTBEAT_PERIOD_S):
@@ -254,6 +268,29 @@ class RigClient:
                     self._heartbeat.put(b"{}")
                 except zenoh.ZError:
                     return
+
+    def _describe_loop(self) -> None:
+        """Ask each rig that came up what it is, once; a rig that does not say keeps None."""
+        while True:
+            self._describe.wait()
+            if self._stop.is_set():
+                return
+            self._describe.clear()
+            with self._lock:
+                generation, key = self._generation, self.keys.description
+            try:
+                answer = self._query(key, None)
+            except zenoh.ZError:
+                return  # the session is closing
+            description = None
+            if answer is not None and answer[0]:
+                try:
+                    description = msgspec.json.decode(answer[1], type=RigDescription)
+                except (msgspec.DecodeError, msgspec.ValidationError):
+                    self.bad_messages += 1
+            with self._lock:
+                if generation == self._generation:
+                    self.description = description
 
     def telemetry_age_s(self) -> float:
         """Seconds since the newest telemetry arrived (infinite before the first)."""
@@ -316,7 +353,9 @@ class RigClient:
 
     def close(self) -> None:
         self._stop.set()
+        self._describe.set()
         self._beat.join(1.0)
+        self._describer.join(1.0)
         with self._switch_lock:
             self._undeclare()
         self._session.close()  # type: ignore[no-untyped-call]

@@ -335,7 +335,7 @@ def _open(browser: Browser, url: str, log: PlotLog | None = None) -> Page:
     if log is not None:
         page.on("websocket", log.on_websocket)  # before goto: every frame is heard
     page.goto(url)
-    page.get_by_text("Allocation κ").first.wait_for(timeout=60_000)
+    page.get_by_role("button", name="E-STOP", exact=True).first.wait_for(timeout=60_000)
     return page
 
 

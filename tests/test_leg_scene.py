@@ -1,7 +1,8 @@
 """The console's 3D leg on a real viser server (no browser): what each sample makes it show.
 
 The geometry is checked as a pure function (lever arms, the cable path's convention),
-the scene through the values its handles send to the browsers.
+for the nominal rig and for a description of another one; the scene through the values
+its handles send to the browsers.
 """
 
 from __future__ import annotations
@@ -18,18 +19,14 @@ import viser
 import viser.transforms as tf
 
 from console.leg_geometry import (
-    ANKLE_HEIGHT_M,
     BELT_LENGTH_M,
     CABLE_PIECE_LENGTH_M,
     CABLE_PIECES,
     HIP_HEIGHT_MIN_M,
-    R_ANKLE_M,
-    R_KNEE_M,
     SHANK_LEAK_TIME_CONSTANT_S,
-    SHANK_LENGTH_M,
     SIDE_VIEW_FOV_RAD,
     SIDE_VIEW_LOOK_AT_M,
-    THIGH_LENGTH_M,
+    at_end_stop,
     cable_color,
     leg_points,
     side_view_position,
@@ -38,10 +35,20 @@ from console.leg_geometry import (
 from console.leg_scene import (
     LegScene,
 )
+from contract.description import RigDescription, RigGeometry, Segments
 from contract.messages import TelemetrySample
 
 NAN = float("nan")
 Vec = npt.NDArray[np.float64]
+NOMINAL = RigGeometry()
+OTHER_RIG = msgspec.json.decode(
+    b'{"rig_type": "biarticular-transtibial", "geometry": {"knee_lever_arm_m": 0.09,'
+    b' "ankle_lever_arm_m": 0.11, "ankle_min_rad": -0.4, "ankle_max_rad": 0.3,'
+    b' "segments": {"thigh_length_m": 0.41, "shank_length_m": 0.5, "ankle_height_m": 0.07}}}',
+    type=RigDescription,
+).geometry
+"""Another rig as its server would describe it: other lever arms, stops and segments."""
+GEOMETRIES = pytest.mark.parametrize("g", [NOMINAL, OTHER_RIG], ids=["nominal", "other-rig"])
 
 
 def _free_port() -> int:
@@ -122,38 +129,68 @@ def _assert_pieces_draw(pieces: list[tuple[Vec, Vec]], points: npt.NDArray[np.fl
 # --- geometry --------------------------------------------------------------------------
 
 
-def test_straight_leg_stands_on_its_sole() -> None:
-    p = leg_points(0.0, 0.0, 0.0)
-    np.testing.assert_allclose(p["knee"], [0.0, 0.0, -THIGH_LENGTH_M])
-    np.testing.assert_allclose(p["ankle"], [0.0, 0.0, -THIGH_LENGTH_M - SHANK_LENGTH_M])
-    assert p["heel"][2] == pytest.approx(p["toe"][2])
-    assert p["ankle"][2] - p["heel"][2] == pytest.approx(ANKLE_HEIGHT_M)
+def test_the_nominal_drawing_is_the_rig_the_console_always_drew() -> None:
+    p = leg_points(0.0, 0.0, 0.0, NOMINAL)
+    np.testing.assert_allclose(p["ankle"], [0.0, 0.0, -0.9])
+    np.testing.assert_allclose(p["cable_heel"], p["ankle"] + [-0.15, 0.0, 0.0])
+    np.testing.assert_allclose(p["cable_thigh"], p["knee"] + [-0.06, 0.0, 0.0])
     assert p["toe"][0] - p["heel"][0] == pytest.approx(0.26)
-    np.testing.assert_allclose(p["cable_heel"], p["ankle"] + [-R_ANKLE_M, 0.0, 0.0])
-    np.testing.assert_allclose(p["cable_thigh"], p["knee"] + [-R_KNEE_M, 0.0, 0.0])
 
 
+@GEOMETRIES
+def test_straight_leg_stands_on_its_sole(g: RigGeometry) -> None:
+    seg = g.segments
+    p = leg_points(0.0, 0.0, 0.0, g)
+    np.testing.assert_allclose(p["knee"], [0.0, 0.0, -seg.thigh_length_m])
+    np.testing.assert_allclose(p["ankle"], [0.0, 0.0, -seg.thigh_length_m - seg.shank_length_m])
+    assert p["heel"][2] == pytest.approx(p["toe"][2])
+    assert p["ankle"][2] - p["heel"][2] == pytest.approx(seg.ankle_height_m)
+    length = seg.heel_behind_ankle_m + seg.toe_ahead_of_ankle_m
+    assert p["toe"][0] - p["heel"][0] == pytest.approx(length)
+    np.testing.assert_allclose(p["cable_heel"], p["ankle"] + [-g.ankle_lever_arm_m, 0.0, 0.0])
+    np.testing.assert_allclose(p["cable_thigh"], p["knee"] + [-g.knee_lever_arm_m, 0.0, 0.0])
+
+
+@GEOMETRIES
 @pytest.mark.parametrize(("thigh", "knee", "ankle"), [(0.3, 0.1, -0.2), (-0.4, 1.1, 0.25)])
-def test_segments_keep_their_lengths(thigh: float, knee: float, ankle: float) -> None:
-    p = leg_points(thigh, knee, ankle)
-    assert np.linalg.norm(p["knee"] - p["hip"]) == pytest.approx(THIGH_LENGTH_M)
-    assert np.linalg.norm(p["ankle"] - p["knee"]) == pytest.approx(SHANK_LENGTH_M)
-    assert np.linalg.norm(p["cable_heel"] - p["ankle"]) == pytest.approx(R_ANKLE_M)
-    assert np.linalg.norm(p["cable_thigh"] - p["knee"]) == pytest.approx(R_KNEE_M)
+def test_segments_keep_their_lengths(
+    g: RigGeometry, thigh: float, knee: float, ankle: float
+) -> None:
+    seg = g.segments
+    p = leg_points(thigh, knee, ankle, g)
+    assert np.linalg.norm(p["knee"] - p["hip"]) == pytest.approx(seg.thigh_length_m)
+    assert np.linalg.norm(p["ankle"] - p["knee"]) == pytest.approx(seg.shank_length_m)
+    assert np.linalg.norm(p["cable_heel"] - p["ankle"]) == pytest.approx(g.ankle_lever_arm_m)
+    assert np.linalg.norm(p["cable_thigh"] - p["knee"]) == pytest.approx(g.knee_lever_arm_m)
     # knee flexion takes the shank's distal end backward of the thigh's line
-    assert p["ankle"][0] < p["knee"][0] + SHANK_LENGTH_M * math.sin(thigh)
+    assert p["ankle"][0] < p["knee"][0] + seg.shank_length_m * math.sin(thigh)
 
 
-def test_cable_path_follows_the_lever_arms() -> None:
-    """x_L = r_knee knee - r_ankle alpha is the path's shortening (docs/conventions.md)."""
+@GEOMETRIES
+def test_cable_path_follows_the_lever_arms(g: RigGeometry) -> None:
+    """x_L = r_knee knee - r_ankle alpha is the path's shortening (docs/conventions.md),
+    with the lever arms the rig describes."""
 
     def path_m(knee: float, ankle: float) -> float:
-        p = leg_points(0.0, knee, ankle)
+        p = leg_points(0.0, knee, ankle, g)
         return float(np.linalg.norm(p["cable_heel"] - p["cable_thigh"]))
 
     h = 1e-4
-    assert -(path_m(h, 0.0) - path_m(-h, 0.0)) / (2 * h) == pytest.approx(R_KNEE_M, rel=0.05)
-    assert (path_m(0.0, h) - path_m(0.0, -h)) / (2 * h) == pytest.approx(R_ANKLE_M, rel=0.05)
+    r_knee = -(path_m(h, 0.0) - path_m(-h, 0.0)) / (2 * h)
+    r_ankle = (path_m(0.0, h) - path_m(0.0, -h)) / (2 * h)
+    assert r_knee == pytest.approx(g.knee_lever_arm_m, rel=0.05)
+    assert r_ankle == pytest.approx(g.ankle_lever_arm_m, rel=0.05)
+
+
+def test_end_stops_are_the_described_ones() -> None:
+    assert at_end_stop(math.radians(-29.9), NOMINAL)
+    for angle_rad in (0.35, -0.45):  # inside the nominal stops, beyond the other rig's
+        assert not at_end_stop(angle_rad, NOMINAL)
+        assert at_end_stop(angle_rad, OTHER_RIG)
+    assert not at_end_stop(0.0, OTHER_RIG)
+    assert OTHER_RIG.segments == Segments(
+        thigh_length_m=0.41, shank_length_m=0.5, ankle_height_m=0.07
+    )
 
 
 def test_cable_colour_runs_from_grey_to_red() -> None:
@@ -299,10 +336,10 @@ def test_knee_flexion_moves_the_foot_and_the_drawn_frames_agree(leg: LegScene) -
         world = world @ tf.SE3.from_rotation_and_translation(tf.SO3(wxyz), position)
         if name == "thigh":
             np.testing.assert_allclose(world.translation(), flexed["hip"], atol=1e-6)
-            knee = world.apply(np.array([0.0, 0.0, -THIGH_LENGTH_M]))
+            knee = world.apply(np.array([0.0, 0.0, -NOMINAL.segments.thigh_length_m]))
             np.testing.assert_allclose(knee, flexed["knee"], atol=1e-6)
     np.testing.assert_allclose(world.translation(), flexed["ankle"], atol=1e-6)
-    heel = world.apply(np.array([-0.06, 0.0, -ANKLE_HEIGHT_M]))
+    heel = world.apply(np.array([-0.06, 0.0, -NOMINAL.segments.ankle_height_m]))
     np.testing.assert_allclose(heel, flexed["heel"], atol=1e-6)
 
 
@@ -317,6 +354,28 @@ def test_the_ankle_turns_red_at_its_end_stops(leg: LegScene) -> None:
     # a reading past the stop (a bumper compressed, a glitch) is drawn at the stop
     leg.update(_with(seq=9, ankle_angle_rad=math.radians(-45.0)), 1.0, 0.04)
     np.testing.assert_allclose(leg.segment_poses["foot"][1], at_stop)
+
+
+def test_another_rigs_description_redraws_the_leg_in_the_same_pose(leg: LegScene) -> None:
+    # -0.45 rad: inside the nominal stops (-30 deg), beyond the other rig's (-0.4 rad)
+    leg.update(_with(knee_angle_rad=0.4, ankle_angle_rad=-0.45, bowden_force_N=300.0), 1.0, 0.04)
+    red_before = leg.ankle_at_end_stop
+    nominal_foot = leg.segment_poses["foot"][1]
+    leg.set_geometry(OTHER_RIG)
+    assert leg.geometry == OTHER_RIG
+    assert (red_before, leg.ankle_at_end_stop) == (False, True)
+    joints = leg.joint_positions
+    heel_lever = joints["cable_heel"] - joints["ankle"]
+    thigh_bracket = joints["cable_thigh"] - joints["knee"]
+    assert np.linalg.norm(heel_lever) == pytest.approx(OTHER_RIG.ankle_lever_arm_m)
+    assert np.linalg.norm(thigh_bracket) == pytest.approx(OTHER_RIG.knee_lever_arm_m)
+    cable = leg.cable_points
+    np.testing.assert_allclose(cable[-1, [0, 2]], joints["cable_heel"][[0, 2]], atol=1e-6)
+    _assert_pieces_draw(leg.cable_pieces, cable)
+    foot_position, foot_wxyz = leg.segment_poses["foot"]
+    np.testing.assert_allclose(foot_position, [0.0, 0.0, -OTHER_RIG.segments.shank_length_m])
+    drawn = tf.SO3(foot_wxyz).inverse() @ tf.SO3(nominal_foot)  # drawn at -0.4, not -0.45
+    assert np.linalg.norm(drawn.log()) == pytest.approx(0.05, abs=1e-6)
 
 
 def test_hip_keeps_the_shoe_on_or_above_the_belt(leg: LegScene) -> None:
