@@ -82,6 +82,16 @@ class ParamInfo(msgspec.Struct, frozen=True, kw_only=True):
     max: float
     applied: float | None = None
     """The value the loop runs with now, where it is slewed towards `value`."""
+    label: str = ""
+    """What a console calls it (with its unit); empty: unknown, use the name."""
+    step: float = 0.0
+    """A console control's step; 0: unknown."""
+    default: float | None = None
+    """The parameter table's default."""
+    slew_per_s: float | None = None
+    """Largest change the loop applies per second; None: at once (or unknown)."""
+    widget: str = "slider"
+    """`slider` over [min, max], or `number`: typed, and not clamped by the page."""
 
 
 class ReplayInfo(msgspec.Struct, frozen=True, kw_only=True):
@@ -95,16 +105,6 @@ class ReplayInfo(msgspec.Struct, frozen=True, kw_only=True):
     position_s: float
     """The playhead: the `t_s` the replay has reached."""
     start_t_s: float
-    label: str = ""
-    """What a console calls it (with its unit); empty: unknown, use the name."""
-    step: float = 0.0
-    """A console control's step; 0: unknown."""
-    default: float | None = None
-    """The parameter table's default."""
-    slew_per_s: float | None = None
-    """Largest change the loop applies per second; None: at once (or unknown)."""
-    widget: str = "slider"
-    """`slider` over [min, max], or `number`: typed, and not clamped by the page."""
     """`t_s` of the file's first sample."""
     end_t_s: float
     """`t_s` of the file's last sample."""
