@@ -1,9 +1,11 @@
 """Stride-by-stride tracking metrics of one walking run, from telemetry columns.
 
-One implementation serves `biartic simulate` and reports over recorded files, so it needs
-nothing but telemetry; the simulator's ground truth (`TruthColumns`) is optional and adds
-the touchdown-detection metrics and the true swing. Dataflow position: after the loop, on a
-run's TelemetrySample stream (live or recorded).
+One implementation serves `biartic simulate` and reports over recorded files, and every
+metric that telemetry gives has one definition, from telemetry alone, so a recorded walk
+and a simulated one read alike (a lab can only ever measure these). The simulator's ground
+truth (`TruthColumns`) is optional and adds `TruthSummary`, whose metrics a recording
+cannot have and whose names say so. Dataflow position: after the loop, on a run's
+TelemetrySample stream (live or recorded).
 
 Definitions (M_ref, M_P, F_B as in eq. (24)-(28) of Zeiss et al. 2020):
 
@@ -21,17 +23,22 @@ Definitions (M_ref, M_P, F_B as in eq. (24)-(28) of Zeiss et al. 2020):
   half of its stride's peak; a stride whose peak is below 1 N adds no ticks, and with no
   ticks at all the value is 0.0 (there was nothing to track).
 - `swing_knee_torque_max_Nm`, `swing_knee_torque_rms_Nm`: largest |M_knee| and its RMS over
-  the swing ticks of the evaluated strides. Swing is the truth's stance == False when truth
-  is given; from telemetry alone it is gait_phase >= `toe_off_phase`.
-- With truth, in the window from the first evaluated stride's touchdown to the last
-  detected touchdown, widened by `touchdown_tolerance_s` for the true heel strikes:
-  `detected_touchdowns` and `true_strides` (true heel strikes, each starting a stride; the
-  two are equal when every heel strike is detected once). Each detected touchdown is paired
-  with the nearest true heel strike within the tolerance, one detection per heel strike
-  (the closest wins); `touchdown_offset_ms_mean`/`_sd` (sample SD) are over the pairs,
-  offset = detected - true. Unpaired heel strikes are `missed_touchdowns`, unpaired
-  detections `extra_touchdowns`. A true heel strike's time is interpolated back from the
-  true phase at its tick (the phase grows linearly within a stride).
+  the swing ticks of the evaluated strides, swing being gait_phase >= `toe_off_phase` (the
+  normative toe-off at the walk's speed, which a session file carries).
+- `detected_touchdowns`: the detected touchdowns that start or end an evaluated stride
+  (strides + 1; 0 without strides).
+- With truth only (`TruthSummary`, in `biartic simulate` alone):
+  `swing_knee_torque_true_stance_max_Nm`, `swing_knee_torque_true_stance_rms_Nm`, the same
+  over the ticks of the evaluated strides at which the wearer's true stance is False; and,
+  in the window from the first to the last of the `detected_touchdowns`, widened by
+  `touchdown_tolerance_s` for the true heel strikes, `true_strides` (true heel strikes,
+  each starting a stride; equal to `detected_touchdowns` when every heel strike is
+  detected once). Each detected touchdown is paired with the nearest true heel strike
+  within the tolerance, one detection per heel strike (the closest wins);
+  `touchdown_offset_vs_true_ms_mean`/`_sd` (sample SD) are over the pairs, offset =
+  detected - true. Unpaired heel strikes are `missed_touchdowns_vs_true`, unpaired
+  detections `extra_touchdowns_vs_true`. A true heel strike's time is interpolated back
+  from the true phase at its tick (the phase grows linearly within a stride).
 - Per-phase bins: `phase_bins` equal bins of gait_phase over the evaluated ticks (phase 1
   in the last), RMS of M_P and F_B errors over every tick of the bin.
 - Kappa blocks: runs of consecutive evaluated strides with the same constant kappa (a
@@ -69,6 +76,7 @@ __all__ = [
     "TouchdownSummary",
     "TrackingSummary",
     "TruthColumns",
+    "TruthSummary",
     "columns_from_samples",
     "stride_metrics",
 ]
@@ -86,6 +94,15 @@ class TrackingSummary(msgspec.Struct, frozen=True, kw_only=True):
     bowden_force_rmse_N: float | None
     swing_knee_torque_max_Nm: float | None
     swing_knee_torque_rms_Nm: float | None
+    detected_touchdowns: int
+
+
+class TruthSummary(msgspec.Struct, frozen=True, kw_only=True):
+    """The metrics that need the simulator's ground truth; no recording has them."""
+
+    swing_knee_torque_true_stance_max_Nm: float | None
+    swing_knee_torque_true_stance_rms_Nm: float | None
+    touchdowns: TouchdownSummary
 
 
 class StrideRow(msgspec.Struct, frozen=True, kw_only=True):
@@ -129,22 +146,33 @@ class StrideMetrics(msgspec.Struct, frozen=True, kw_only=True):
     """Everything a stride report shows."""
 
     summary: TrackingSummary
-    touchdowns: TouchdownSummary | None
+    truth: TruthSummary | None
     """None without truth."""
     per_stride: tuple[StrideRow, ...]
     phase_bins: tuple[PhaseBin, ...]
     kappa_blocks: tuple[KappaBlock, ...]
 
     def to_dict(self) -> dict[str, object]:
-        """Flat summary keys (touchdown keys None without truth), then the tables."""
+        """Flat summary keys, the truth's keys only when there is truth, then the tables."""
         out: dict[str, object] = msgspec.to_builtins(self.summary)
-        if self.touchdowns is None:
-            out.update(dict.fromkeys(TouchdownSummary.__struct_fields__))
-        else:
-            out.update(msgspec.to_builtins(self.touchdowns))
+        if self.truth is not None:
+            out["swing_knee_torque_true_stance_max_Nm"] = (
+                self.truth.swing_knee_torque_true_stance_max_Nm
+            )
+            out["swing_knee_torque_true_stance_rms_Nm"] = (
+                self.truth.swing_knee_torque_true_stance_rms_Nm
+            )
+            out.update(msgspec.to_builtins(self.truth.touchdowns))
         for name in ("per_stride", "phase_bins", "kappa_blocks"):
             out[name] = msgspec.to_builtins(getattr(self, name))
         return out
+
+    def telemetry_dict(self) -> dict[str, object]:
+        """What telemetry alone gives: `summary` and the tables, as a report writes them."""
+        return {
+            name: msgspec.to_builtins(getattr(self, name))
+            for name in ("summary", "per_stride", "phase_bins", "kappa_blocks")
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,26 +211,32 @@ def stride_metrics(
     phase_bins: int = 10,
     touchdown_tolerance_s: float = 0.2,
 ) -> StrideMetrics:
-    """The metrics of the module docstring; `toe_off_phase` is used only without truth."""
+    """The metrics of the module docstring; the truth adds only `StrideMetrics.truth`."""
     c = columns
     if truth is not None and not len(truth.phase) == len(truth.stance) == len(c):
         raise ValueError(f"truth columns do not match the {len(c)} telemetry ticks")
     ticks = np.flatnonzero(c.touchdown)
     td_t_s = c.t_s[ticks] - c.gait_phase[ticks] * c.stride_time_s[ticks]
-    swing = ~truth.stance if truth is not None else c.gait_phase >= toe_off_phase
+    swing = c.gait_phase >= toe_off_phase
     first = max(warmup_strides, 0)
     strides = [
         _stride(c, swing, i, int(ticks[i]), int(ticks[i + 1]), float(td_t_s[i]), td_t_s[i + 1])
         for i in range(first, len(ticks) - 1)
     ]
     evaluated = slice(int(ticks[first]), int(ticks[-1])) if strides else slice(0, 0)
-    touchdowns = None
+    truth_summary = None
     if truth is not None:
+        knee = np.abs(c.knee_torque_Nm[evaluated][~truth.stance[evaluated]])
         true_t_s = heel_strike_t_s(c.t_s, truth)
-        touchdowns = touchdown_summary(td_t_s[first:], true_t_s, touchdown_tolerance_s)
+        detected_t_s = td_t_s[first:] if strides else td_t_s[:0]
+        truth_summary = TruthSummary(
+            swing_knee_torque_true_stance_max_Nm=float(np.max(knee)) if len(knee) else None,
+            swing_knee_torque_true_stance_rms_Nm=_rms(float(np.sum(knee**2)), len(knee)),
+            touchdowns=touchdown_summary(detected_t_s, true_t_s, touchdown_tolerance_s),
+        )
     return StrideMetrics(
         summary=_summary(strides),
-        touchdowns=touchdowns,
+        truth=truth_summary,
         per_stride=tuple(s.row for s in strides),
         phase_bins=_phase_bins(c, evaluated, phase_bins),
         kappa_blocks=_kappa_blocks(strides),
@@ -268,6 +302,7 @@ def _summary(strides: Sequence[_Stride]) -> TrackingSummary:
             max((s.swing_knee_max_Nm for s in strides), default=-math.inf)
         ),
         swing_knee_torque_rms_Nm=_rms(sum(s.swing_knee_sq_Nm2 for s in strides), swing_ticks),
+        detected_touchdowns=len(strides) + 1 if strides else 0,
     )
 
 

@@ -44,6 +44,7 @@ def summary_lines(summary: TrackingSummary) -> list[str]:
         ("Bowden force RMSE, F_B,des >= peak/2", _number(summary.bowden_force_rmse_N, 2), "N"),
         ("swing knee torque, max |M_knee|", _number(summary.swing_knee_torque_max_Nm, 2), "Nm"),
         ("swing knee torque, RMS", _number(summary.swing_knee_torque_rms_Nm, 2), "Nm"),
+        ("detected touchdowns", str(summary.detected_touchdowns), ""),
     )
     return [f"  {label:<40} {value:>9} {unit}".rstrip() for label, value, unit in items]
 
@@ -52,16 +53,22 @@ def report_lines(metrics: StrideMetrics) -> list[str]:
     """The whole report, section by section."""
     lines = ["per stride:", *stride_lines(metrics), "", "summary:"]
     lines += summary_lines(metrics.summary)
-    t = metrics.touchdowns
-    if t is not None:
-        offset = _number(t.touchdown_offset_ms_mean)
-        spread = _number(t.touchdown_offset_ms_sd)
+    if metrics.truth is not None:
+        truth = metrics.truth
+        t = truth.touchdowns
+        offset = _number(t.touchdown_offset_vs_true_ms_mean)
+        spread = _number(t.touchdown_offset_vs_true_ms_sd)
+        knee_max = _number(truth.swing_knee_torque_true_stance_max_Nm, 2)
+        knee_rms = _number(truth.swing_knee_torque_true_stance_rms_Nm, 2)
         lines += [
             "",
-            "touchdown detection against the true heel strikes:",
+            "against the simulated wearer's truth (no recording has these):",
+            f"  {'knee torque in true swing, max |M_knee|':<40} {knee_max:>9} Nm",
+            f"  {'knee torque in true swing, RMS':<40} {knee_rms:>9} Nm",
             f"  {'true heel strikes / detected touchdowns':<40} "
-            f"{t.true_strides:>4d} / {t.detected_touchdowns}",
-            f"  {'missed / extra touchdowns':<40} {t.missed_touchdowns:>4d} / {t.extra_touchdowns}",
+            f"{t.true_strides:>4d} / {metrics.summary.detected_touchdowns}",
+            f"  {'missed / extra touchdowns':<40} "
+            f"{t.missed_touchdowns_vs_true:>4d} / {t.extra_touchdowns_vs_true}",
             f"  {'offset detected - true, mean (SD)':<40} {offset:>9} ({spread}) ms",
         ]
     lines += [

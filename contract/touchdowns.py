@@ -14,14 +14,15 @@ from contract.columns import FloatArray, TruthColumns
 
 
 class TouchdownSummary(msgspec.Struct, frozen=True, kw_only=True):
-    """Detected touchdowns against the true heel strikes, as defined in contract.metrics."""
+    """Detected touchdowns against the true heel strikes, as defined in contract.metrics.
+
+    The number of detections is the telemetry's `TrackingSummary.detected_touchdowns`."""
 
     true_strides: int
-    detected_touchdowns: int
-    touchdown_offset_ms_mean: float | None
-    touchdown_offset_ms_sd: float | None
-    missed_touchdowns: int
-    extra_touchdowns: int
+    touchdown_offset_vs_true_ms_mean: float | None
+    touchdown_offset_vs_true_ms_sd: float | None
+    missed_touchdowns_vs_true: int
+    extra_touchdowns_vs_true: int
 
 
 def heel_strike_t_s(t_s: FloatArray, truth: TruthColumns) -> FloatArray:
@@ -55,9 +56,10 @@ def touchdown_summary(
     offsets_ms = [1e3 * offset for offset in paired.values()]
     return TouchdownSummary(
         true_strides=len(true),
-        detected_touchdowns=len(detected_t_s),
-        touchdown_offset_ms_mean=float(np.mean(offsets_ms)) if offsets_ms else None,
-        touchdown_offset_ms_sd=float(np.std(offsets_ms, ddof=1)) if len(offsets_ms) > 1 else None,
-        missed_touchdowns=len(true) - len(paired),
-        extra_touchdowns=len(detected_t_s) - len(paired),
+        touchdown_offset_vs_true_ms_mean=float(np.mean(offsets_ms)) if offsets_ms else None,
+        touchdown_offset_vs_true_ms_sd=(
+            float(np.std(offsets_ms, ddof=1)) if len(offsets_ms) > 1 else None
+        ),
+        missed_touchdowns_vs_true=len(true) - len(paired),
+        extra_touchdowns_vs_true=len(detected_t_s) - len(paired),
     )

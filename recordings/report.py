@@ -2,11 +2,12 @@
 
 `analyse` runs `stride_metrics` (contract/metrics.py, the one implementation that
 `biartic simulate` uses too) on the telemetry of a `Session` read by
-`recordings.session_reader.read_session`. A file has no ground truth, so swing is told
-from telemetry alone, gait_phase >= the `toe_off_phase` of the file's `biartic.session`
-metadata. `write_report` puts `metrics.json`, `strides.csv`, `kappa_blocks.csv` and the
-stride profiles of `recordings.stride_plots` into one folder. The text report and the
-messages are the caller's (`biartic report`).
+`recordings.session_reader.read_session`. Swing is gait_phase >= the `toe_off_phase` of
+the file's `biartic.session` metadata, as in `biartic simulate`; a file has no ground
+truth, so the report has none of the truth's metrics. `write_report` puts
+`metrics.json`, `strides.csv`, `kappa_blocks.csv` and the stride profiles of
+`recordings.stride_plots` into one folder. The text report and the messages are the
+caller's (`biartic report`).
 Dataflow position: after read_session, the last step of a recording's analysis.
 """
 
@@ -188,11 +189,7 @@ def write_report(report: SessionReport, out_dir: Path) -> list[Path]:
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics = report.metrics
-    document = {
-        "file": report.info,
-        "notes": report.notes,
-        **msgspec.structs.asdict(metrics),
-    }
+    document = {"file": report.info, "notes": report.notes, **metrics.telemetry_dict()}
     written = [out_dir / METRICS_FILE, out_dir / STRIDES_FILE, out_dir / KAPPA_BLOCKS_FILE]
     written[0].write_bytes(msgspec.json.format(msgspec.json.encode(document), indent=2) + b"\n")
     _write_csv(

@@ -28,12 +28,14 @@ SIMULATE_KEYS = (
     "bowden_force_rmse_N",
     "swing_knee_torque_max_Nm",
     "swing_knee_torque_rms_Nm",
-    "true_strides",
     "detected_touchdowns",
-    "touchdown_offset_ms_mean",
-    "touchdown_offset_ms_sd",
-    "missed_touchdowns",
-    "extra_touchdowns",
+    "swing_knee_torque_true_stance_max_Nm",
+    "swing_knee_torque_true_stance_rms_Nm",
+    "true_strides",
+    "touchdown_offset_vs_true_ms_mean",
+    "touchdown_offset_vs_true_ms_sd",
+    "missed_touchdowns_vs_true",
+    "extra_touchdowns_vs_true",
     "realtime_factor",
     "config",
     "per_stride",
@@ -95,7 +97,7 @@ def test_simulate_report_has_strides_summary_and_phase_table(
     assert main(["simulate", "--duration", "6", "--controller", "pid"]) == 0
     out = capsys.readouterr().out
     assert "pid" in out.splitlines()[0]
-    for heading in ("per stride:", "summary:", "touchdown detection", "errors by gait phase:"):
+    for heading in ("per stride:", "summary:", "wearer's truth", "errors by gait phase:"):
         assert heading in out
     assert "prosthesis torque RMSE (M_P - M_P,des)" in out
     assert "realtime factor" in out

@@ -99,7 +99,8 @@ def test_perfect_tracker_has_zero_errors() -> None:
     assert [row.index for row in m.per_stride] == [2, 3, 4, 5, 6, 7]
     assert all(b.prosthesis_torque_rmse_Nm == 0.0 for b in m.phase_bins)
     assert sum(b.ticks for b in m.phase_bins) == 6 * STRIDE_TICKS
-    assert m.touchdowns is None
+    assert s.detected_touchdowns == 7  # those that start or end an evaluated stride
+    assert m.truth is None
 
 
 def test_constant_offsets_give_their_rmse() -> None:
@@ -181,15 +182,18 @@ def _truth(heel_strikes: Sequence[int], n: int, toe_off: float = 0.7) -> TruthCo
     )
 
 
-def test_swing_is_the_truths_when_given_else_from_the_toe_off_phase() -> None:
+def test_swing_is_from_the_toe_off_phase_and_the_truth_adds_true_stance_figures() -> None:
     touchdowns, n = regular()
     columns = synthetic(touchdowns, n)
-    alone = stride_metrics(columns, toe_off_phase=TOE_OFF).summary
-    assert alone.swing_knee_torque_max_Nm == 9.0  # swing from phase 0.6 on
+    alone = stride_metrics(columns, toe_off_phase=TOE_OFF)
+    assert alone.summary.swing_knee_torque_max_Nm == 9.0  # swing from phase 0.6 on
     truth = _truth(touchdowns, n, toe_off=0.7)
-    with_truth = stride_metrics(columns, truth, toe_off_phase=TOE_OFF).summary
-    assert with_truth.swing_knee_torque_max_Nm == 7.0
-    assert with_truth.swing_knee_torque_rms_Nm == pytest.approx(7.0)
+    with_truth = stride_metrics(columns, truth, toe_off_phase=TOE_OFF)
+    assert with_truth.summary == alone.summary  # the truth changes no telemetry metric
+    assert with_truth.kappa_blocks == alone.kappa_blocks
+    assert with_truth.truth is not None
+    assert with_truth.truth.swing_knee_torque_true_stance_max_Nm == 7.0  # true swing from 0.7
+    assert with_truth.truth.swing_knee_torque_true_stance_rms_Nm == pytest.approx(7.0)
 
 
 def test_touchdowns_pair_with_heel_strikes_missed_and_extra() -> None:
@@ -199,15 +203,15 @@ def test_touchdowns_pair_with_heel_strikes_missed_and_extra() -> None:
     detected.remove(heel_strikes[5] + 20)  # missed
     detected = sorted([*detected, heel_strikes[6] + 520])  # extra, mid-stride
     m = stride_metrics(synthetic(detected, n), _truth(heel_strikes, n), toe_off_phase=TOE_OFF)
-    t = m.touchdowns
-    assert t is not None
+    assert m.truth is not None
+    t = m.truth.touchdowns
     # Window: the third detection (2.1 s) to the last (9.1 s); heel strikes 2.08 ... 9.08 s.
-    assert t.detected_touchdowns == 8
+    assert m.summary.detected_touchdowns == 8
     assert t.true_strides == 8
-    assert t.missed_touchdowns == 1
-    assert t.extra_touchdowns == 1
-    assert t.touchdown_offset_ms_mean == pytest.approx(20.0)
-    assert t.touchdown_offset_ms_sd == pytest.approx(0.0, abs=1e-9)
+    assert t.missed_touchdowns_vs_true == 1
+    assert t.extra_touchdowns_vs_true == 1
+    assert t.touchdown_offset_vs_true_ms_mean == pytest.approx(20.0)
+    assert t.touchdown_offset_vs_true_ms_sd == pytest.approx(0.0, abs=1e-9)
 
 
 def test_a_heel_strike_keeps_only_its_closest_detection() -> None:
@@ -217,13 +221,13 @@ def test_a_heel_strike_keeps_only_its_closest_detection() -> None:
     detected = [hs + o for hs, o in zip(heel_strikes, offsets_ticks, strict=True)]
     detected = sorted([*detected, heel_strikes[4] + 150])  # a second, later one
     m = stride_metrics(synthetic(detected, n), _truth(heel_strikes, n), toe_off_phase=TOE_OFF)
-    t = m.touchdowns
-    assert t is not None
-    assert (t.true_strides, t.detected_touchdowns) == (6, 7)
-    assert (t.missed_touchdowns, t.extra_touchdowns) == (0, 1)
+    assert m.truth is not None
+    t = m.truth.touchdowns
+    assert (t.true_strides, m.summary.detected_touchdowns) == (6, 7)
+    assert (t.missed_touchdowns_vs_true, t.extra_touchdowns_vs_true) == (0, 1)
     paired = [10.0, 30.0, 10.0, 30.0, 10.0, 30.0]
-    assert t.touchdown_offset_ms_mean == pytest.approx(20.0)
-    assert t.touchdown_offset_ms_sd == pytest.approx(float(np.std(paired, ddof=1)))
+    assert t.touchdown_offset_vs_true_ms_mean == pytest.approx(20.0)
+    assert t.touchdown_offset_vs_true_ms_sd == pytest.approx(float(np.std(paired, ddof=1)))
 
 
 def test_kappa_blocks_group_strides_of_constant_kappa() -> None:
@@ -234,6 +238,7 @@ def test_kappa_blocks_group_strides_of_constant_kappa() -> None:
     assert [row.kappa for row in m.per_stride] == [0.3, 0.3, 0.3, None, 0.6, 0.6, 0.6]
     blocks = m.kappa_blocks
     assert [(b.kappa, b.summary.strides) for b in blocks] == [(0.3, 3), (0.6, 3)]
+    assert [b.summary.detected_touchdowns for b in blocks] == [4, 4]
     assert blocks[1].summary.bowden_force_peak_N == pytest.approx(0.6 * 120.0 / ANKLE_LEVER_M)
     assert blocks[0].start_t_s == pytest.approx(2.1)
     assert blocks[0].end_t_s == pytest.approx(5.1)
@@ -244,7 +249,9 @@ def test_to_dict_is_flat_json_without_nan() -> None:
     d = stride_metrics(synthetic(touchdowns, n), toe_off_phase=TOE_OFF).to_dict()
     assert d["strides"] == 6
     assert type(d["prosthesis_torque_rmse_Nm"]) is float
-    assert d["true_strides"] is None  # no truth
+    assert d["detected_touchdowns"] == 7
+    assert "true_strides" not in d  # no truth, no truth keys
+    assert not [key for key in d if "true" in key]
     assert len(d["per_stride"]) == 6  # type: ignore[arg-type]
     json.dumps(d, allow_nan=False)
 
@@ -254,9 +261,13 @@ def test_too_few_touchdowns_give_none_not_nan() -> None:
     truth = _truth([80, 1080], 1500)
     d = stride_metrics(columns, truth, toe_off_phase=TOE_OFF).to_dict()
     assert d["strides"] == 0
+    assert d["detected_touchdowns"] == 0
     assert d["stride_time_s"] is None
     assert d["bowden_force_rmse_N"] is None
-    assert d["touchdown_offset_ms_mean"] is None
+    assert d["swing_knee_torque_max_Nm"] is None
+    assert d["swing_knee_torque_true_stance_max_Nm"] is None
+    assert d["swing_knee_torque_true_stance_rms_Nm"] is None
+    assert d["touchdown_offset_vs_true_ms_mean"] is None
     json.dumps(d, allow_nan=False)
 
 

@@ -1,10 +1,11 @@
 """`biartic simulate --record` and `biartic report`: a simulated session file and its report.
 
-A 20 s walk is recorded through the command line and reported: the report's metrics are
-`stride_metrics` of the file's telemetry, equal to those of the simulation's own samples,
-and the tracking metrics that do not need the simulator's truth equal the ones
-`biartic simulate --json` printed. Tables and plots are checked on disk; a file cut in
-the middle reports with a warning; a foreign, corrupt or missing file exits 2.
+A 30 s walk at kappa 0.4 is recorded through the command line and reported: the report's
+metrics are `stride_metrics` of the file's telemetry, equal to those of the simulation's
+own samples and, in every key the two share, to what `biartic simulate --json` printed;
+the metrics of the simulator's truth are in the simulation's output alone. Tables and
+plots are checked on disk; a file cut in the middle reports with a warning; a foreign,
+corrupt or missing file exits 2.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from mcap.writer import Writer
 
 from biartic.cli import main
 from contract.messages import TelemetrySample
-from contract.metrics import columns_from_samples, stride_metrics
+from contract.metrics import TrackingSummary, columns_from_samples, stride_metrics
 from recordings.format import SESSION_METADATA
 from recordings.report import DEFAULT_TOE_OFF_PHASE
 from recordings.session_reader import read_session
@@ -33,17 +34,21 @@ from recordings.session_writer import SessionWriter
 from recordings.stride_plots import FIGURE_DPI, FIGURE_SIZE_IN, WHOLE_FILE_PNG
 from server.simulate import SimulationConfig, SimulationResult, run_simulation
 
-DURATION_S = 20.0
-TRACKING_KEYS = (
-    "strides",
-    "stride_time_s",
-    "ankle_torque_peak_Nm",
-    "ankle_torque_rmse_Nm",
-    "prosthesis_torque_rmse_Nm",
-    "bowden_force_peak_N",
-    "bowden_force_rmse_N",
+DURATION_S = 30.0
+KAPPA = 0.4
+TABLES = ("per_stride", "phase_bins", "kappa_blocks")
+TRUTH_KEYS = (
+    "swing_knee_torque_true_stance_max_Nm",
+    "swing_knee_torque_true_stance_rms_Nm",
+    "true_strides",
+    "touchdown_offset_vs_true_ms_mean",
+    "touchdown_offset_vs_true_ms_sd",
+    "missed_touchdowns_vs_true",
+    "extra_touchdowns_vs_true",
 )
-"""The summary fields that do not depend on the simulator's truth."""
+"""The metrics of the simulator's truth: in `biartic simulate`'s output, never in a report."""
+RUN_KEYS = ("config", "realtime_factor", "wall_time_s", "reference_source", "designs")
+"""What `biartic simulate --json` says about the run rather than the walk's metrics."""
 PNG_SHAPE = (round(FIGURE_SIZE_IN[1] * FIGURE_DPI), round(FIGURE_SIZE_IN[0] * FIGURE_DPI), 4)
 
 
@@ -73,15 +78,33 @@ class Recorded:
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
     path = tmp_path_factory.mktemp("session") / "walk.mcap"
-    run = _biartic("simulate", "--duration", f"{DURATION_S:g}", "--record", path, "--json")
+    run = _biartic(
+        "simulate",
+        "--duration",
+        f"{DURATION_S:g}",
+        "--kappa",
+        f"{KAPPA:g}",
+        "--record",
+        path,
+        "--json",
+    )
     assert run.code == 0, run.err
     assert f"recorded {round(DURATION_S * 1000)} samples to {path}" in run.err
-    result = run_simulation(SimulationConfig(duration_s=DURATION_S))
+    result = run_simulation(SimulationConfig(duration_s=DURATION_S, kappa=KAPPA))
     return Recorded(path, json.loads(run.out), result)
 
 
 def _metrics_json(out_dir: Path) -> Any:
     return json.loads((out_dir / "metrics.json").read_text())
+
+
+def _keys(value: Any) -> set[str]:
+    """Every key of every object in a JSON document, at any depth."""
+    if isinstance(value, dict):
+        return set(value).union(*(_keys(v) for v in value.values()))
+    if isinstance(value, list):
+        return set().union(*(_keys(v) for v in value))
+    return set()
 
 
 def _csv_rows(path: Path) -> tuple[list[str], list[list[str]]]:
@@ -107,7 +130,7 @@ def test_report_metrics_are_stride_metrics_of_the_simulated_samples(
     info = document["file"]
     session = read_session(recorded.path)
     toe_off_phase = float(session.metadata[SESSION_METADATA]["toe_off_phase"])
-    assert toe_off_phase == pytest.approx(recorded.result.toe_off_phase, abs=1e-6)
+    assert toe_off_phase == recorded.result.toe_off_phase  # written in full
     assert info["toe_off_phase"] == toe_off_phase
     assert info["toe_off_phase_from_file"] is True
     assert session.samples == recorded.result.samples  # every tick, value for value
@@ -122,18 +145,47 @@ def test_report_metrics_are_stride_metrics_of_the_simulated_samples(
         columns_from_samples(recorded.result.samples), None, toe_off_phase=toe_off_phase
     )
     as_json = json.loads(msgspec.json.encode(expected))
-    for key in ("summary", "per_stride", "phase_bins", "kappa_blocks"):
+    for key in ("summary", *TABLES):
         assert document[key] == as_json[key], key
-    assert document["touchdowns"] is None  # a file has no truth
+    assert "truth" not in document  # a file has no truth
     assert expected.summary.strides >= 10
-    for key in TRACKING_KEYS:
-        assert document["summary"][key] == pytest.approx(recorded.printed[key], rel=1e-9), key
-    assert document["per_stride"] == recorded.printed["per_stride"]
 
     assert "summary:" in run.out
     assert "prosthesis torque RMSE (M_P - M_P,des)" in run.out
     for name in ("metrics.json", "strides.csv", "kappa_blocks.csv", WHOLE_FILE_PNG):
         assert str(tmp_path / name) in run.out
+
+
+@pytest.mark.slow
+def test_report_of_a_simulated_walk_equals_the_simulation_in_every_shared_key(
+    recorded: Recorded, tmp_path: Path
+) -> None:
+    """Exactly equal, not approximately: the file holds every sample exactly and its toe-off
+    phase in full, the report runs the same code on the same numbers, and both encoders
+    (`json.dumps` for simulate, msgspec for metrics.json) write each float as the shortest
+    text that reads back as the same float."""
+    run = _biartic("report", recorded.path, "--out", tmp_path)
+    assert run.code == 0, run.err
+    document = _metrics_json(tmp_path)
+    summary, printed = document["summary"], recorded.printed
+    shared = set(summary) & set(printed)
+    # A key renamed or dropped on one side only would leave the shared set.
+    assert shared == set(TrackingSummary.__struct_fields__)
+    assert len(shared) >= 10
+    assert {"swing_knee_torque_max_Nm", "swing_knee_torque_rms_Nm"} <= shared
+    for key in sorted(shared):
+        assert summary[key] == printed[key], key
+    assert summary["swing_knee_torque_max_Nm"] is not None
+    assert summary["strides"] >= 15
+    for key in TABLES:
+        assert document[key] == printed[key], key
+
+    # Everything else simulate prints about the walk is the truth's, and the report has none.
+    only_simulated = set(printed) - shared - set(TABLES) - set(RUN_KEYS)
+    assert only_simulated == set(TRUTH_KEYS)
+    assert all(printed[key] is not None for key in TRUTH_KEYS)
+    assert not _keys(document) & set(TRUTH_KEYS)
+    assert "true swing" not in run.out
 
 
 @pytest.mark.slow
@@ -152,7 +204,7 @@ def test_report_writes_the_tables_and_a_plot_next_to_the_file(recorded: Recorded
     header, rows = _csv_rows(out_dir / "kappa_blocks.csv")
     assert header[:3] == ["kappa", "start_t_s", "end_t_s"]
     assert len(rows) == 1
-    assert float(rows[0][0]) == 0.3
+    assert float(rows[0][0]) == KAPPA
     assert int(rows[0][header.index("strides")]) == strides
     _check_png(out_dir / WHOLE_FILE_PNG)
     assert sorted(p.name for p in out_dir.glob("*.png")) == [WHOLE_FILE_PNG]
@@ -193,7 +245,7 @@ def test_each_block_of_constant_kappa_gets_a_plot(recorded: Recorded, tmp_path: 
         software_version="test",
         server_version="test",
         mode="simulated",
-        start_params={"kappa": 0.3},
+        start_params={"kappa": KAPPA},
         user_mass_kg=85.0,
     )
     writer.add_samples(samples)
@@ -201,16 +253,16 @@ def test_each_block_of_constant_kappa_gets_a_plot(recorded: Recorded, tmp_path: 
     run = _biartic("report", path, "--out", tmp_path / "out")
     assert run.code == 0, run.err
     document = _metrics_json(tmp_path / "out")
-    assert [b["kappa"] for b in document["kappa_blocks"]] == [0.3, 0.5]
+    assert [b["kappa"] for b in document["kappa_blocks"]] == [KAPPA, 0.5]
     assert document["file"]["toe_off_phase"] == DEFAULT_TOE_OFF_PHASE
     assert document["file"]["toe_off_phase_from_file"] is False
     assert f"gait_phase >= {DEFAULT_TOE_OFF_PHASE:g}" in run.out
     _, rows = _csv_rows(tmp_path / "out" / "kappa_blocks.csv")
-    assert [float(row[0]) for row in rows] == [0.3, 0.5]
+    assert [float(row[0]) for row in rows] == [KAPPA, 0.5]
     pngs = sorted((tmp_path / "out").glob("*.png"))
     assert [p.name for p in pngs] == [
         "stride_profiles.png",
-        "stride_profiles_block1_kappa0.30.png",
+        "stride_profiles_block1_kappa0.40.png",
         "stride_profiles_block2_kappa0.50.png",
     ]
     for png in pngs:
