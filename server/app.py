@@ -28,12 +28,11 @@ import msgspec
 import zenoh
 
 from contract.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
+from contract.description import Segments
 from contract.messages import Event, Reply, Status
-from drivers.params.ankle_prosthesis import AnkleProsthesisParams
-from drivers.params.bowden_actuator import BowdenActuatorParams
+from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
 from drivers.sim.faults import InjectedFault
-from drivers.sim.wearer_params import WearerParams
-from server.description import describe_rig, wearer_segments
+from server.description import describe_rig
 from server.loop_process import run_loop_process
 from server.loop_stats import LoopStats
 from server.params import (
@@ -108,10 +107,9 @@ class ControlServer:
         if narrower:
             raise ParamUpdateError(narrower)
         check_params(self.params, self.param_table)
-        self.description = describe_rig(
-            AnkleProsthesisParams(), BowdenActuatorParams(), wearer_segments(WearerParams())
-        )
-        """What the rig is (biartic/<rig>/description): the nominal devices' geometry."""
+        self.description = describe_rig(AnkleProsthesisParams(), BowdenActuatorParams(), Segments())
+        """What the rig is (biartic/<rig>/description): the nominal devices' geometry and
+        the contract's segments (the simulated wearer's)."""
         self.state = "idle"
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None

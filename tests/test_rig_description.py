@@ -26,13 +26,13 @@ import zenoh
 from bench.viser_frames import decode_frame
 from console.app import Console, ConsoleOptions
 from contract.bus import RigKeys, zenoh_config
-from contract.description import RigDescription
+from contract.description import RigDescription, Segments
 from contract.messages import TelemetrySample
 from drivers.params.ankle_prosthesis import AnkleProsthesisParams
 from drivers.params.bowden_actuator import BowdenActuatorParams
 from drivers.sim.wearer_params import WearerParams
 from server.app import ControlServer, ServerOptions
-from server.description import describe_rig, wearer_segments
+from server.description import describe_rig
 from server.params import (
     PARAM_TABLE,
     ControlParams,
@@ -130,12 +130,16 @@ def test_simulate_checks_its_arguments_with_the_table() -> None:
         SimulationConfig(mass_kg=PARAM_TABLE["user_mass_kg"].max + 1.0)
 
 
-def test_the_contracts_nominal_geometry_is_the_nominal_devices() -> None:
-    """The console's fallback for a rig without a description is the nominal rig."""
-    nominal = describe_rig(
-        AnkleProsthesisParams(), BowdenActuatorParams(), wearer_segments(WearerParams())
-    )
+def test_the_contracts_nominal_geometry_is_the_nominal_devices_and_wearer() -> None:
+    """The console's fallback for a rig without a description is the nominal rig, and
+    the contract's segments are the simulated wearer's."""
+    nominal = describe_rig(AnkleProsthesisParams(), BowdenActuatorParams(), Segments())
     assert RigDescription() == nominal
+    wearer = WearerParams()
+    assert (Segments().thigh_length_m, Segments().shank_length_m) == (
+        wearer.thigh_length_m,
+        wearer.shank_length_m,
+    )
 
 
 # --- a real server and a real console ---------------------------------------------------
@@ -274,7 +278,7 @@ def test_the_description_is_the_rigs_device_parameters(served: Served) -> None:
     assert ok
     description = msgspec.json.decode(body, type=RigDescription)
     ankle, bowden, wearer = AnkleProsthesisParams(), BowdenActuatorParams(), WearerParams()
-    assert description == describe_rig(ankle, bowden, wearer_segments(wearer))
+    assert description == describe_rig(ankle, bowden, Segments())
     geometry = description.geometry
     assert description.rig_type == "biarticular-transtibial"
     assert (geometry.knee_lever_arm_m, geometry.ankle_lever_arm_m) == (
