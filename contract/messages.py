@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import msgspec
 
+from contract.states import EventKind, RigState
+
 
 class TelemetrySample(msgspec.Struct, frozen=True, kw_only=True):
     """One control tick: what the controllers saw, wanted and commanded."""
@@ -123,8 +125,7 @@ class Status(msgspec.Struct, frozen=True, kw_only=True):
 
     rig: str
     server_version: str
-    state: str
-    """idle, running, stopping, estop or fault."""
+    state: RigState
     faults: list[str]
     """Latched faults, each `code: detail`; empty unless state is fault (or estop after
     a fault)."""
@@ -153,14 +154,14 @@ class Event(msgspec.Struct, frozen=True, kw_only=True):
     """One thing that happened, on biartic/<rig>/events, with the tick it happened at."""
 
     seq: int
-    kind: str
-    """state, fault, param, marker or command."""
+    kind: EventKind
     detail: str
     t_s: float
     old: dict[str, float] | None = None
     new: dict[str, float] | None = None
     who: str = ""
-    state: str = ""
+    state: RigState | None = None
+    """The rig's state after the event (the server always sets it)."""
 
 
 class RecorderStatus(msgspec.Struct, frozen=True, kw_only=True):
@@ -191,9 +192,25 @@ class Reply(msgspec.Struct, frozen=True, kw_only=True):
     """The reply of a command query: ok, or an error that says why."""
 
     ok: bool
-    state: str
+    state: RigState
     error: str = ""
     seq: int = 0
+
+
+class ParamsError(msgspec.Struct, frozen=True, kw_only=True):
+    """The error reply (reply_err) of a parameter set: every problem, by field."""
+
+    error: str
+    """Every problem, `field: why`, joined with `; `."""
+    fields: dict[str, str] = {}
+    """Each bad field (or `payload`) and why; empty when the set itself was fine."""
+
+
+class ErrorReply(msgspec.Struct, frozen=True, kw_only=True):
+    """The error reply (reply_err) of a query whose answer has no error of its own: a
+    recorder command, the design."""
+
+    error: str
 
 
 class ReplayReply(msgspec.Struct, frozen=True, kw_only=True):

@@ -16,6 +16,7 @@ from bisect import bisect_right
 import msgspec
 
 from contract.messages import LoopTiming, ParamInfo, ReplayInfo, Status
+from contract.states import RigState
 from recordings.format import SESSION_METADATA
 from recordings.session_reader import Session
 
@@ -64,12 +65,12 @@ class Recording:
             return 0
         return bisect_right(self._event_seqs, self.samples[index - 1].seq)
 
-    def state_at(self, seq: int) -> str:
+    def state_at(self, seq: int) -> RigState:
         """The rig's state after the newest event at or before `seq` (idle before any)."""
         for event in reversed(self.events[: bisect_right(self._event_seqs, seq)]):
             if event.state:
                 return event.state
-        return "idle"
+        return RigState.IDLE
 
     def params_at(self, seq: int) -> dict[str, ParamInfo]:
         """The newest parameter set at or before `seq` (the first one before any)."""

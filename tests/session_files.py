@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 from contract.messages import Event, LoopTiming, ParamInfo, Status, TelemetrySample
+from contract.states import EventKind, RigState
 from recordings.session_writer import SessionWriter
 
 TIMING = LoopTiming(
@@ -37,7 +38,7 @@ def sample(seq: int, torque_Nm: float | None = None) -> TelemetrySample:
 
 
 def recorded_status(
-    seq: int, state: str = "running", params: dict[str, ParamInfo] | None = None
+    seq: int, state: RigState = RigState.RUNNING, params: dict[str, ParamInfo] | None = None
 ) -> Status:
     return Status(
         rig="lab", server_version="0.3.0", state=state, faults=[],
@@ -58,13 +59,19 @@ def new_writer(path: Path, start_params: dict[str, float] | None = None) -> Sess
 
 TICKS = 3000
 """The ticks of `write_session`'s file: 3 s at 1 kHz."""
-MARKER = Event(seq=1500, kind="marker", detail="trial 3", t_s=1.5, who="test", state="running")
+MARKER = Event(
+    seq=1500, kind=EventKind.MARKER, detail="trial 3", t_s=1.5, who="test", state=RigState.RUNNING
+)
 START = Event(
-    seq=100, kind="state", detail="idle -> running: start by test", t_s=0.1, state="running"
+    seq=100,
+    kind=EventKind.STATE,
+    detail="idle -> running: start by test",
+    t_s=0.1,
+    state=RigState.RUNNING,
 )
 
 
-def bare_status(seq: int, state: str = "running") -> Status:
+def bare_status(seq: int, state: RigState = RigState.RUNNING) -> Status:
     """A recorded status without parameters."""
     return recorded_status(seq, state, params={})
 

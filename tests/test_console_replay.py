@@ -45,6 +45,7 @@ from contract.messages import (
     TelemetrySample,
     decode_telemetry,
 )
+from contract.states import EventKind
 from recordings.session_reader import read_session
 from tests.bus_helpers import free_port
 from tests.process_helpers import START_TIMEOUT_S, stop_process, wait_until
@@ -74,7 +75,7 @@ def write_walk(path: Path, ticks: int = TICKS) -> Path:
         writer.add_status(recorded_status(first + 500))
     for t_s, text in MARKERS:
         seq = round(t_s * 1000)
-        writer.add_event(Event(seq=seq, kind="marker", detail=text, t_s=t_s, who="test"))
+        writer.add_event(Event(seq=seq, kind=EventKind.MARKER, detail=text, t_s=t_s, who="test"))
     writer.close("stopped")
     return path
 
@@ -137,7 +138,7 @@ def test_a_seek_is_told_from_the_next_batch() -> None:
 
 def test_after_a_seek_the_events_after_the_position_go_and_repeats_too() -> None:
     def event(seq: int) -> Event:
-        return Event(seq=seq, kind="marker", detail=f"at {seq}", t_s=seq * 0.001)
+        return Event(seq=seq, kind=EventKind.MARKER, detail=f"at {seq}", t_s=seq * 0.001)
 
     newest_first = [event(2005), event(9000), event(5000), event(2005), event(100)]
     assert events_up_to(newest_first, 2009) == [event(2005), event(100)]
