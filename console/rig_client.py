@@ -42,6 +42,7 @@ from contract.messages import (
     TelemetrySample,
     decode_telemetry,
 )
+from contract.requests import CommandRequest, RecorderRequest, ReplayControl
 
 _QUERY_TIMEOUT_S = 2.0
 _HEARTBEAT_PERIOD_S = 0.25
@@ -227,7 +228,10 @@ class RigClient:
 
     def recorder_command(self, request: dict[str, object]) -> str:
         """Send one recorder command; the problem, or empty when the recorder took it."""
-        answer = self._query(self.keys.recorder, json.dumps(request).encode())
+        payload = _encoded(request, RecorderRequest)
+        if isinstance(payload, str):
+            return payload
+        answer = self._query(self.keys.recorder, payload)
         if answer is None:
             return "no recorder answered (start one with `biartic up --record`)"
         ok, body = answer
@@ -317,7 +321,7 @@ class RigClient:
     def params(self, update: dict[str, float] | None = None) -> ParamsAnswer:
         """Read (update None) or set parameters; the values are the server's afterwards."""
         answer = self._query(
-            self.keys.params, None if update is None else json.dumps(update).encode()
+            self.keys.params, None if update is None else msgspec.json.encode(update)
         )
         if answer is None:
             return ParamsAnswer(False, {}, "the server did not answer")
@@ -330,7 +334,10 @@ class RigClient:
 
     def replay_control(self, request: dict[str, object]) -> str:
         """Send one control to the rig's replay; the problem, or empty when it was done."""
-        answer = self._query(self.keys.replay, json.dumps(request).encode())
+        payload = _encoded(request, ReplayControl)
+        if isinstance(payload, str):
+            return payload
+        answer = self._query(self.keys.replay, payload)
         if answer is None:
             return "the replay did not answer"
         try:
@@ -342,7 +349,10 @@ class RigClient:
         return "" if reply.get("ok") is True else str(reply.get("error", reply))
 
     def command(self, name: str, **fields: object) -> Reply | None:
-        payload = json.dumps({"command": name, **fields}).encode()
+        """Send one command (ValueError for one the contract does not declare)."""
+        payload = _encoded({"command": name, **fields}, CommandRequest)
+        if isinstance(payload, str):
+            raise ValueError(payload)
         answer = self._query(self.keys.command, payload)
         if answer is None:
             return None
@@ -359,3 +369,12 @@ class RigClient:
         with self._switch_lock:
             self._undeclare()
         self._session.close()  # type: ignore[no-untyped-call]
+
+
+def _encoded(request: dict[str, object], declared: object) -> bytes | str:
+    """A request as its declaration (contract.requests) encodes it, or why it is not one:
+    a request the server would refuse is not sent."""
+    try:
+        return msgspec.json.encode(msgspec.convert(request, declared))
+    except msgspec.ValidationError as error:
+        return f"not a request: {error}"

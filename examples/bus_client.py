@@ -215,10 +215,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--command inject needs --fault NAME")
     request: dict[str, str] = {}
     if args.command:
-        request["command"] = args.command
-        if args.text:
+        request["command"] = args.command  # with only the fields this command takes
+        if args.text and args.command == "marker":
             request["text"] = args.text
-        if args.fault:
+        if args.fault and args.command == "inject":
             request["fault"] = args.fault
     connect = args.connect or [DEFAULT_ENDPOINT]
     prefix = f"biartic/{args.rig}"

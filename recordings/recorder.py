@@ -34,6 +34,7 @@ import zenoh
 
 from contract.bus import ANY_LOOPBACK_PORT, SERVER_VERSION, RigKeys, zenoh_config
 from contract.messages import (
+    ErrorReply,
     Event,
     ParamInfo,
     RecorderStatus,
@@ -41,13 +42,14 @@ from contract.messages import (
     TelemetrySample,
     decode_telemetry,
 )
+from contract.queries import answer
+from contract.requests import RecordRequest, RequestError, decode_recorder_request
 from recordings.format import FILE_SUFFIX, ParamSet
 from recordings.session_writer import SessionWriter
 
 PREROLL_TICKS = 2000
 STATUS_PERIOD_S = 0.5
 QUERY_TIMEOUT_S = 2.0
-NOTES_MAX_CHARS = 10_000
 _ENDS = ("idle", "estop", "fault")
 
 
@@ -196,7 +198,7 @@ class Recorder:
             self._start(self._last_seq + 1, "auto")  # the recorder came up mid-run
 
     def _on_event(self, event: Event) -> None:
-        if event.kind == "state":
+        if event.kind == "state" and event.state is not None:
             self._state = event.state
             if event.state == "running":
                 self._failed_this_run = False  # a new start: try again
@@ -328,31 +330,30 @@ class Recorder:
         return None
 
     def _on_query(self, query: zenoh.Query) -> None:
+        answer(query, self._answer_query, _error_reply, "biartic record")
+
+    def _answer_query(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        problem = self._command(payload) if payload else ""
+        problem = self._command(payload, str(query.key_expr)) if payload else ""
         if problem:
-            query.reply_err(json.dumps({"error": problem}).encode())
+            _error_reply(query, problem)
         else:
             query.reply(self.keys.recorder, msgspec.json.encode(self.status()))
 
-    def _command(self, payload: bytes) -> str:
+    def _command(self, payload: bytes, key: str) -> str:
         """Apply one recorder command; the problem with it, or empty if it was taken."""
         try:
-            request = json.loads(payload)
-        except ValueError as error:
-            return f"not JSON: {error}"
-        if not isinstance(request, dict):
-            return "a recorder command is a JSON object"
-        name = request.get("command")
-        if name == "record":
-            return self._record_command(request.get("on"))
-        if name == "notes":
-            return self._notes_command(request.get("text"))
-        return f"unknown recorder command {name!r} (known: record, notes)"
+            request = decode_recorder_request(payload)
+        except RequestError as error:
+            return str(error)
+        if key != self.keys.recorder:
+            name = request.__struct_config__.tag
+            return f"{name} must name one rig ({self.keys.recorder})"
+        if isinstance(request, RecordRequest):
+            return self._record_command(request.on)
+        return self._notes_command(request.text)
 
-    def _record_command(self, on: object) -> str:
-        if not isinstance(on, bool):
-            return "record: `on` must be true or false"
+    def _record_command(self, on: bool) -> str:
         c = self._controls
         self._failed_this_run = False
         with c.lock:
@@ -362,9 +363,7 @@ class Recorder:
             c.close_now = not on
         return ""
 
-    def _notes_command(self, text: object) -> str:
-        if not isinstance(text, str) or len(text) > NOTES_MAX_CHARS:
-            return f"notes: `text` must be a string of at most {NOTES_MAX_CHARS} characters"
+    def _notes_command(self, text: str) -> str:
         c = self._controls
         with c.lock:
             c.notes, c.notes_changed = text, True
@@ -407,6 +406,10 @@ def _new_path(directory: Path, rig: str) -> Path:
         path = directory / f"{rig}_{stamp}_{n}{FILE_SUFFIX}"
         n += 1
     return path
+
+
+def _error_reply(query: zenoh.Query, why: str) -> None:
+    query.reply_err(msgspec.json.encode(ErrorReply(error=why)))
 
 
 def _why(error: OSError) -> str:

@@ -28,7 +28,17 @@ import zenoh
 
 from contract.bus import TELEMETRY_BATCH_TICKS, RigKeys, zenoh_config
 from contract.messages import ReplayInfo, ReplayReply, Reply, TelemetrySample
-from recordings.replay_clock import Control, ReplayClock, parse_control
+from contract.queries import answer
+from contract.requests import (
+    PauseControl,
+    PlayControl,
+    PositionControl,
+    ReplayControl,
+    SeekControl,
+    SpeedControl,
+)
+from contract.states import RigState
+from recordings.replay_clock import ReplayClock, parse_control
 from recordings.replay_recording import Recording
 
 DEFAULT_REPLAY_RIG = "replay"
@@ -97,7 +107,7 @@ class Replay:
         self._encode = msgspec.json.Encoder().encode
         self._batch: list[TelemetrySample] = []
         self._next_event = 0
-        self._state = "idle"
+        self._state = RigState.IDLE
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._declared: list[zenoh.Queryable[None] | zenoh.LivelinessToken] = []
@@ -254,15 +264,16 @@ class Replay:
         """Carry out one control request, in the playback thread."""
         clock, now = self._clock, self._now()
         control = parse_control(request.payload, clock)
-        if isinstance(control, Control) and control.command != "position":
+        if not isinstance(control, str | PositionControl):
             if request.key != self.keys.replay:
-                control = f"{control.command} must name one rig ({self.keys.replay})"
+                name = control.__struct_config__.tag
+                control = f"{name} must name one rig ({self.keys.replay})"
             else:
                 self._apply(control, now)
                 self._publish_status(now)
         position_s = clock.playhead_s(now)
         return ReplayReply(
-            ok=isinstance(control, Control),
+            ok=not isinstance(control, str),
             error=control if isinstance(control, str) else "",
             position_s=position_s,
             seq=self.recording.samples[clock.index_at(position_s)].seq,
@@ -270,37 +281,48 @@ class Replay:
             speed=clock.speed,
         )
 
-    def _apply(self, control: Control, now_s: float) -> None:
+    def _apply(self, control: ReplayControl, now_s: float) -> None:
         clock = self._clock
-        if control.command == "play":
+        if isinstance(control, PlayControl):
             restart = clock.next_index >= len(self.recording.samples)
             clock.play(now_s)
             if restart:
                 self._next_event = 0
-        elif control.command == "pause":
+        elif isinstance(control, PauseControl):
             self._publish(clock.take_due(now_s))  # everything up to the playhead is out
             clock.pause(now_s)
             self._flush_batch()
-        elif control.command == "speed" and control.value is not None:
-            clock.set_speed(control.value, now_s)
-        elif control.command == "seek" and control.value is not None:
+        elif isinstance(control, SpeedControl):
+            clock.set_speed(control.speed, now_s)
+        elif isinstance(control, SeekControl):
             self._flush_batch()
-            index = clock.seek(control.value, now_s)
+            index = clock.seek(control.t_s, now_s)
             self._next_event = self.recording.first_event_from(index)
 
     def _on_replay_query(self, query: zenoh.Query) -> None:
+        answer(query, self._answer_replay, self._replay_failed, "biartic replay")
+
+    def _answer_replay(self, query: zenoh.Query) -> None:
         payload = query.payload
         request = _Answer(None if payload is None else payload.to_bytes(), str(query.key_expr))
         self._inbox.put(request)
         reply = request.wait(_ANSWER_TIMEOUT_S)
-        body = (
-            self._encode(reply)
-            if reply is not None
-            else self._encode({"ok": False, "error": "the replay did not answer within 2 s"})
-        )
-        query.reply(self.keys.replay, body)
+        if reply is None:
+            self._replay_failed(query, "the replay did not answer within 2 s")
+        else:
+            query.reply(self.keys.replay, self._encode(reply))
+
+    def _replay_failed(self, query: zenoh.Query, why: str) -> None:
+        query.reply(self.keys.replay, self._encode({"ok": False, "error": why}))
 
     def _on_command_query(self, query: zenoh.Query) -> None:
+        answer(query, self._answer_command, self._command_failed, "biartic replay")
+
+    def _command_failed(self, query: zenoh.Query, why: str) -> None:
+        reply = Reply(ok=False, state=self._state, error=why)
+        query.reply(self.keys.command, self._encode(reply))
+
+    def _answer_command(self, query: zenoh.Query) -> None:
         problem = (
             f"rig {self.keys.rig!r} is a replay of {self.recording.name}, not a live rig: "
             f"it takes no commands (the playback is controlled on {self.keys.replay})"

@@ -5,24 +5,29 @@ playhead is `anchor_t_s + (now_s - anchor_wall_s) x speed`, so a tick is due at 
 absolute time computed from its own `t_s` and lateness never accumulates. Every change
 (play, pause, speed, seek) re-anchors at `now_s`. Nothing here reads a clock or touches
 the bus: every method takes `now_s` (a monotonic time), so tests drive it with numbers.
-`parse_control` turns a control query's payload into a `Control`, or says what is wrong
-with it, naming the field.
+`parse_control` decodes a control query's payload (contract/requests.py) and checks its
+number against the clock, or says what is wrong with it, naming the field.
 Dataflow position: inside the replay (recordings/replay.py), between the file and the bus.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from bisect import bisect_left, bisect_right
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
+
+from contract.requests import (
+    ReplayControl,
+    RequestError,
+    SeekControl,
+    SpeedControl,
+    decode_replay_control,
+)
 
 SPEED_MIN = 0.1
 SPEED_MAX = 10.0
 _EPS_S = 1e-9
 """Slack for tick times computed through a speed (float rounding, well below a tick)."""
-COMMANDS = ("play", "pause", "speed", "seek", "position")
 
 
 class ReplayClock:
@@ -142,45 +147,15 @@ def _range_problem(name: str, value: float, low: float, high: float, unit: str) 
     return ""
 
 
-@dataclass(frozen=True, slots=True)
-class Control:
-    """One decoded control query: a command and its number (speed or t_s), if it takes one."""
-
-    command: str
-    value: float | None = None
-
-
-def parse_control(payload: bytes | None, clock: ReplayClock) -> Control | str:
-    """The control in a query's payload, or why it is not one (naming the field).
-
-    An empty payload asks for the position, like `{"command": "position"}`. NaN and
-    Infinity are decoded (Python's json accepts them) so that they are rejected by name.
-    """
-    if not payload:
-        return Control("position")
+def parse_control(payload: bytes | None, clock: ReplayClock) -> ReplayControl | str:
+    """The control in a query's payload (contract.requests), or why it is not one, naming
+    the field; an empty payload asks for the position. Ranges are this clock's."""
     try:
-        request = json.loads(payload)
-    except (ValueError, UnicodeDecodeError) as error:
-        return f"payload is not valid JSON ({error})"
-    if not isinstance(request, dict) or not isinstance(request.get("command"), str):
-        return 'payload must be {"command": "<name>", ...}'
-    name = request["command"]
-    if name not in COMMANDS:
-        return f"unknown command {name!r} ({', '.join(COMMANDS)})"
-    numbers: dict[str, tuple[str, Callable[[float], str]]] = {
-        "speed": ("speed", _speed_problem),
-        "seek": ("t_s", clock.seek_problem),
-    }
-    if name in numbers:
-        return _number(request, *numbers[name])
-    return Control(name)
-
-
-def _number(request: dict[str, object], field: str, check: Callable[[float], str]) -> Control | str:
-    value = request.get(field)
-    if value is None:
-        return f"{field}: missing; {request['command']} needs a number"  # or null
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return f"{field}: must be a number, got {type(value).__name__}"
-    problem = check(float(value))
-    return problem or Control(str(request["command"]), float(value))
+        control = decode_replay_control(payload)
+    except RequestError as error:
+        return str(error)
+    if isinstance(control, SpeedControl):
+        return _speed_problem(control.speed) or control
+    if isinstance(control, SeekControl):
+        return clock.seek_problem(control.t_s) or control
+    return control

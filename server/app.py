@@ -29,7 +29,19 @@ import zenoh
 
 from contract.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
 from contract.description import Segments
-from contract.messages import Event, Reply, Status
+from contract.design import ControllerDesign, PidControllerDesign, SeaControllerDesign
+from contract.messages import ErrorReply, Event, ParamsError, Reply, Status
+from contract.queries import answer
+from contract.requests import (
+    CommandRequest,
+    EstopCommand,
+    InjectCommand,
+    MarkerCommand,
+    RequestError,
+    command_name,
+    decode_command,
+)
+from contract.states import RigState
 from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
 from drivers.sim.faults import InjectedFault
 from server.description import describe_rig
@@ -110,12 +122,12 @@ class ControlServer:
         self.description = describe_rig(AnkleProsthesisParams(), BowdenActuatorParams(), Segments())
         """What the rig is (biartic/<rig>/description): the nominal devices' geometry and
         the contract's segments (the simulated wearer's)."""
-        self.state = "idle"
+        self.state = RigState.IDLE
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None
         self._alive: zenoh.LivelinessToken | None = None
         self.realtime: dict[str, str] = {}
-        self.design: dict[str, object] = {}
+        self.design: ControllerDesign | None = None
         """The loop's controller design, as it reported it when ready."""
         self.consoles: dict[str, float] = {}
         self._deadman_armed = False
@@ -191,7 +203,9 @@ class ControlServer:
         if not (isinstance(message, tuple) and message[0] == "ready"):
             raise LoopProcessError(f"the loop process said {message!r} instead of ready")
         self.realtime = dict(message[1])
-        self.design = dict(message[2])
+        if not isinstance(message[2], SeaControllerDesign | PidControllerDesign):
+            raise LoopProcessError(f"the loop process reported {message[2]!r} as its design")
+        self.design = message[2]
 
     def _serve(self) -> None:
         session = self._session
@@ -344,30 +358,40 @@ class ControlServer:
         return self._pending.wait(request_id)
 
     def _on_command_query(self, query: zenoh.Query) -> None:
+        answer(query, self._answer_command, self._command_failed, "biartic server")
+
+    def _answer_command(self, query: zenoh.Query) -> None:
         reply = self._command(_payload(query), _who(query), str(query.key_expr))
         query.reply(self.keys.command, msgspec.json.encode(reply))
 
+    def _command_failed(self, query: zenoh.Query, why: str) -> None:
+        reply = Reply(ok=False, state=self.state, error=why)
+        query.reply(self.keys.command, msgspec.json.encode(reply))
+
     def _command(self, payload: bytes | None, who: str, key: str) -> Reply:
-        request = _command_request(payload)
-        if isinstance(request, str):
-            return Reply(ok=False, state=self.state, error=request)
-        name = str(request["command"])
-        refusal = self._refusal(name, key)
+        try:
+            request = decode_command(payload)
+        except RequestError as error:
+            return Reply(ok=False, state=self.state, error=str(error))
+        refusal = self._refusal(request, key)
         if refusal:
             return Reply(ok=False, state=self.state, error=refusal)
-        if name == "estop":  # first through shared memory: the next tick sees it
+        if isinstance(request, EstopCommand):  # first through shared memory: the next tick
             self._ring.request(ESTOP_REQUESTS)
-        if name == "inject":
+        if isinstance(request, InjectCommand):
             return self._inject(request, who)
-        text = request.get("text", "")
-        answer = self._ask_loop(("command", name, who, text if isinstance(text, str) else ""))
+        text = request.text if isinstance(request, MarkerCommand) else ""
+        return self._loop_reply(self._ask_loop(("command", command_name(request), who, text)))
+
+    def _loop_reply(self, answer: tuple[object, ...] | None) -> Reply:
         if answer is None:
             return Reply(ok=False, state=self.state, error="the loop did not answer within 2 s")
         _, _, ok, problem, state, seq = answer  # the state mirror follows the events only
-        return Reply(ok=bool(ok), state=str(state), error=str(problem), seq=int(str(seq)))
+        return Reply(ok=bool(ok), state=RigState(str(state)), error=str(problem), seq=int(str(seq)))
 
-    def _refusal(self, name: str, key: str) -> str:
+    def _refusal(self, request: CommandRequest, key: str) -> str:
         """Why a command is refused before it reaches the loop; empty if it is not."""
+        name = command_name(request)
         known = (*COMMANDS, "inject") if self.options.simulated else COMMANDS
         if name not in known:
             return f"unknown command {name!r} ({', '.join(known)})"
@@ -375,41 +399,46 @@ class ControlServer:
             return f"{name} must name one rig ({self.keys.command}); only estop may address many"
         return ""
 
-    def _inject(self, request: dict[str, object], who: str) -> Reply:
+    def _inject(self, request: InjectCommand, who: str) -> Reply:
         choices = ", ".join(f.value for f in InjectedFault)
-        fault = request.get("fault")
-        if not isinstance(fault, str) or fault not in {f.value for f in InjectedFault}:
+        if request.fault not in {f.value for f in InjectedFault}:
             return Reply(ok=False, state=self.state, error=f"fault must be one of {choices}")
-        answer = self._ask_loop(("inject", fault, who))
-        if answer is None:
-            return Reply(ok=False, state=self.state, error="the loop did not answer within 2 s")
-        return Reply(ok=True, state=str(answer[4]), seq=int(str(answer[5])))
+        return self._loop_reply(self._ask_loop(("inject", request.fault, who)))
 
     def _on_design_query(self, query: zenoh.Query) -> None:
+        answer(query, self._answer_design, _error_reply, "biartic server")
+
+    def _answer_design(self, query: zenoh.Query) -> None:
+        if self.design is None:  # not served before the loop reported it
+            raise LoopProcessError("the loop has not reported its design")
         query.reply(self.keys.design, msgspec.json.encode(self.design))
 
     def _on_description_query(self, query: zenoh.Query) -> None:
+        answer(query, self._answer_description, _error_reply, "biartic server")
+
+    def _answer_description(self, query: zenoh.Query) -> None:
         query.reply(self.keys.description, msgspec.json.encode(self.description))
 
     def _on_params_query(self, query: zenoh.Query) -> None:
+        answer(query, self._answer_params, _params_failed, "biartic server")
+
+    def _answer_params(self, query: zenoh.Query) -> None:
         payload = _payload(query)
         if payload and str(query.key_expr) != self.keys.params:
             problem = f"a set must name one rig: {self.keys.params}, not {query.key_expr}"
-            query.reply_err(msgspec.json.encode({"error": problem, "fields": {}}))
+            _params_failed(query, problem)
             return
         with self._params_lock:
             if payload:
                 try:
                     new = apply_update(self.params, decode_update(payload), self.param_table)
                 except ParamUpdateError as error:
-                    query.reply_err(
-                        msgspec.json.encode({"error": str(error), "fields": error.problems})
-                    )
+                    refusal = ParamsError(error=str(error), fields=error.problems)
+                    query.reply_err(msgspec.json.encode(refusal))
                     return
                 change = prepare_change(self.params, new, _who(query))
                 if self._ask_loop(("params", change)) is None:
-                    body_err = {"error": "the loop did not answer within 2 s", "fields": {}}
-                    query.reply_err(msgspec.json.encode(body_err))
+                    _params_failed(query, "the loop did not answer within 2 s")
                     return
                 self.params = new
             body = describe(self.params, self._ring.read_applied() or None, self.param_table)
@@ -435,15 +464,12 @@ class ControlServer:
             self._deadman_armed = False  # re-armed by the next heartbeat
 
 
-def _command_request(payload: bytes | None) -> dict[str, object] | str:
-    """The decoded command object, or why the payload is not one."""
-    try:
-        request = msgspec.json.decode(payload or b"")
-    except msgspec.DecodeError as error:
-        return f"payload is not valid JSON ({error})"
-    if not isinstance(request, dict) or not isinstance(request.get("command"), str):
-        return 'payload must be {"command": "<name>", ...}'
-    return {str(k): v for k, v in request.items()}
+def _params_failed(query: zenoh.Query, why: str) -> None:
+    query.reply_err(msgspec.json.encode(ParamsError(error=why)))
+
+
+def _error_reply(query: zenoh.Query, why: str) -> None:
+    query.reply_err(msgspec.json.encode(ErrorReply(error=why)))
 
 
 def _payload(query: zenoh.Query) -> bytes | None:

@@ -13,12 +13,12 @@ Dataflow position: the bus side of the server, before anything reaches the loop.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 from contract.messages import ParamInfo
+from contract.requests import ParamsRequest, RequestError, decode_params
 
 WIDGETS = ("slider", "number")
 """How a console shows a parameter: a slider over [min, max], or a typed number that
@@ -215,19 +215,17 @@ def describe(
     return out
 
 
-def decode_update(payload: bytes) -> dict[str, object]:
-    """The JSON object of an update; raises ParamUpdateError for anything else."""
-    try:  # the standard parser reads NaN and Infinity, so they are named per field below
-        update = json.loads(payload)
-    except (ValueError, UnicodeDecodeError) as error:
-        raise ParamUpdateError({"payload": f"is not valid JSON ({error})"}) from None
-    if not isinstance(update, dict):
-        raise ParamUpdateError({"payload": "must be a JSON object of parameter names to numbers"})
-    return {str(key): value for key, value in update.items()}
+def decode_update(payload: bytes) -> ParamsRequest:
+    """The update a payload declares (contract.requests); ParamUpdateError naming each
+    field that is not a number, or the payload that is not an object of them."""
+    try:
+        return decode_params(payload)
+    except RequestError as error:
+        raise ParamUpdateError(error.problems) from None
 
 
 def apply_update(
-    params: ControlParams, update: dict[str, object], table: ParamTable = PARAM_TABLE
+    params: ControlParams, update: Mapping[str, object], table: ParamTable = PARAM_TABLE
 ) -> ControlParams:
     """The new parameter set, or ParamUpdateError naming every rejected field."""
     problems: dict[str, str] = {}

@@ -15,8 +15,17 @@ from contract.messages import (
     ParamInfo,
     ReplayInfo,
 )
+from contract.requests import (
+    PauseControl,
+    PlayControl,
+    PositionControl,
+    ReplayControl,
+    SeekControl,
+    SpeedControl,
+)
+from contract.states import RigState
 from recordings.format import ParamSet
-from recordings.replay_clock import Control, ReplayClock, parse_control
+from recordings.replay_clock import ReplayClock, parse_control
 from recordings.replay_recording import Recording
 from recordings.session_reader import Session
 from tests.session_files import MARKER, START, TICKS, bare_status, sample
@@ -160,6 +169,11 @@ def _payload(value: object) -> bytes:
         (_payload({"command": "seek"}), "t_s: missing"),
         (_payload({"command": "seek", "t_s": 99}), "t_s: 99 is outside [0, 2.999] s"),
         (_payload({"command": "seek", "t_s": -math.inf}), "t_s: must be finite, got -inf"),
+        (_payload({"command": "pause", "extra": 1}), "extra: is not a field of pause"),
+        (_payload({"command": "seek", "t_s": 1, "speed": 2}), "speed: is not a field of seek"),
+        (b"[" * 100_000, "payload is 100000 bytes; a request has at most 65536"),
+        (b"[" * 5000, 'payload must be {"command": "<name>", ...}'),
+        (b'{"command": "play", "x": ' + b"[" * 5000 + b"]" * 5000 + b"}", "x: is not a field"),
     ],
 )
 def test_bad_controls_are_refused_naming_the_problem(payload: bytes, problem: str) -> None:
@@ -171,16 +185,16 @@ def test_bad_controls_are_refused_naming_the_problem(payload: bytes, problem: st
 @pytest.mark.parametrize(
     ("payload", "control"),
     [
-        (None, Control("position")),
-        (b"", Control("position")),
-        (_payload({"command": "position"}), Control("position")),
-        (_payload({"command": "play"}), Control("play")),
-        (_payload({"command": "pause", "extra": 1}), Control("pause")),
-        (_payload({"command": "speed", "speed": 2}), Control("speed", 2.0)),
-        (_payload({"command": "seek", "t_s": 2.999}), Control("seek", 2.999)),
+        (None, PositionControl()),
+        (b"", PositionControl()),
+        (_payload({"command": "position"}), PositionControl()),
+        (_payload({"command": "play"}), PlayControl()),
+        (_payload({"command": "pause"}), PauseControl()),
+        (_payload({"command": "speed", "speed": 2}), SpeedControl(speed=2.0)),
+        (_payload({"command": "seek", "t_s": 2.999}), SeekControl(t_s=2.999)),
     ],
 )
-def test_good_controls_decode(payload: bytes | None, control: Control) -> None:
+def test_good_controls_decode(payload: bytes | None, control: ReplayControl) -> None:
     assert parse_control(payload, ReplayClock(TIMES)) == control
 
 
@@ -199,7 +213,11 @@ def test_the_status_is_the_recorded_one_nearest_before_renamed() -> None:
         Path("x.mcap"),
         rig="demo",
         samples=[sample(seq) for seq in range(2000)],
-        statuses=[bare_status(0, "idle"), bare_status(500), bare_status(1000, "estop")],
+        statuses=[
+            bare_status(0, RigState.IDLE),
+            bare_status(500),
+            bare_status(1000, RigState.ESTOP),
+        ],
     )
     recording = Recording(session)
     assert recording.status_at(0, "replay", _info()).state == "idle"

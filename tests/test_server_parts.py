@@ -66,7 +66,9 @@ def test_decode_names_the_payload_for_broken_json() -> None:
     with pytest.raises(ParamUpdateError) as caught:
         decode_update(b'{"kappa": ')
     assert "payload" in caught.value.problems
-    assert decode_update(b'{"kappa": NaN}')["kappa"] != decode_update(b'{"kappa": NaN}')["kappa"]
+    with pytest.raises(ParamUpdateError) as caught:  # JSON has no NaN: named by its key
+        decode_update(b'{"kappa": NaN}')
+    assert caught.value.problems == {"kappa": "must be finite, got nan"}
     with pytest.raises(ParamUpdateError):
         apply_update(ControlParams(), {})
 
