@@ -40,6 +40,7 @@ import json
 import msgspec
 
 from contract.messages import Event, ParamInfo, Status, TelemetrySample
+from contract.schemas import json_schema as contract_schema
 
 PROFILE = "biartic"
 SCHEMA_ENCODING = "jsonschema"
@@ -82,19 +83,8 @@ def json_schema(leaf: str) -> bytes:
 
     Numbers may also be null: JSON has no NaN, and a non-finite reading is sent as null.
     """
-    schema = msgspec.json.schema(CHANNELS[leaf])
-    return json.dumps(_nullable_numbers(schema), sort_keys=True).encode()
-
-
-def _nullable_numbers(node: object) -> object:
-    if isinstance(node, dict):
-        out = {key: _nullable_numbers(value) for key, value in node.items()}
-        if out.get("type") == "number":
-            out["type"] = ["number", "null"]
-        return out
-    if isinstance(node, list):
-        return [_nullable_numbers(item) for item in node]
-    return node
+    schema = contract_schema(CHANNELS[leaf], nullable_numbers=True)
+    return json.dumps(schema, sort_keys=True).encode()
 
 
 def tick_ns(t_s: float) -> int:
