@@ -12,6 +12,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import IO
 
 import zenoh
 
@@ -91,11 +92,16 @@ def server_argv(rig: str, port: int, *extra: str) -> list[str]:
 
 
 @contextmanager
-def running_server(rig: str, *extra: str) -> Iterator[ServerClient]:
-    """Start the server, connect a client, wait for its liveliness token; stop both."""
+def running_server(
+    rig: str, *extra: str, stderr: IO[bytes] | None = None
+) -> Iterator[ServerClient]:
+    """Start the server, connect a client, wait for its liveliness token; stop both.
+
+    The server's stderr goes to `stderr` (a file) when given, else to the test's.
+    """
     port = free_port()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    process = subprocess.Popen(server_argv(rig, port, *extra), env=env)
+    process = subprocess.Popen(server_argv(rig, port, *extra), env=env, stderr=stderr)
     session = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
     keys = RigKeys(rig)
     try:
