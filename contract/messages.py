@@ -52,6 +52,17 @@ class TelemetrySample(msgspec.Struct, frozen=True, kw_only=True):
     bowden_current_A: float
     kappa: float
     """kappa as applied this tick (slewed towards the requested value)."""
+    prosthesis_motor_angle_rad: float = 0.0
+    """The prosthesis drive's encoder, motor side (before the gear), as the drive read it."""
+    prosthesis_motor_velocity_rad_s: float = 0.0
+    """The prosthesis drive's own velocity estimate, motor side."""
+    prosthesis_current_measured_A: float = 0.0
+    """The prosthesis drive's measured current (`prosthesis_current_A` is the command)."""
+    bowden_motor_angle_rad: float = 0.0
+    """The Bowden drive's encoder, motor side (before the cable drum)."""
+    bowden_motor_velocity_rad_s: float = 0.0
+    bowden_current_measured_A: float = 0.0
+    """The Bowden drive's measured current (`bowden_current_A` is the command)."""
     tick_monotonic_ns: int = 0
     """CLOCK_MONOTONIC at the tick's wake-up (0 in offline simulation); comparable across
     processes of one machine, for latency measurements."""

@@ -31,6 +31,7 @@ __all__ = [
     "ForceSensor",
     "Imu",
     "ImuSample",
+    "LegSegments",
     "MotorDrive",
     "MotorDriveState",
     "RigBackend",
@@ -159,6 +160,16 @@ class RigDevices:
     shank_imu: Imu
 
 
+@dataclass(frozen=True, slots=True)
+class LegSegments:
+    """The wearer's leg in the rig, as the backend knows it (for drawing and reports)."""
+
+    thigh_length_m: float
+    """Hip to knee axis."""
+    shank_length_m: float
+    """Knee axis to ankle axis."""
+
+
 DEVICE_NAMES = (
     "ankle_drive",
     "ankle_encoder",
@@ -259,6 +270,11 @@ class RigBackend(Protocol):
 
     @property
     def bowden(self) -> BowdenActuatorParams: ...
+
+    @property
+    def segments(self) -> LegSegments:
+        """The wearer's thigh and shank: the simulated wearer's, or the config's."""
+        ...
 
     @property
     def simulation(self) -> SimulationControls | None:

@@ -43,7 +43,6 @@ from contract.requests import (
 )
 from contract.states import RigState
 from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
-from drivers.sim.faults import InjectedFault
 from server.description import describe_rig
 from server.loop_process import run_loop_process
 from server.loop_stats import LoopStats
@@ -70,8 +69,6 @@ class ServerOptions:
     spec: RigSpec = field(default_factory=RigSpec)
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     connect: tuple[str, ...] = ()
-    simulated: bool = True
-    """Accept `inject` commands (fault drills of the simulated rig)."""
 
 
 class LoopProcessError(RuntimeError):
@@ -120,8 +117,8 @@ class ControlServer:
             raise ParamUpdateError(narrower)
         check_params(self.params, self.param_table)
         self.description = describe_rig(AnkleProsthesisParams(), BowdenActuatorParams(), Segments())
-        """What the rig is (biartic/<rig>/description): the nominal devices' geometry and
-        the contract's segments (the simulated wearer's)."""
+        """What the rig is (biartic/<rig>/description): the nominal rig until the loop
+        reports its backend's devices and segments."""
         self.state = RigState.IDLE
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None
@@ -129,6 +126,10 @@ class ControlServer:
         self.realtime: dict[str, str] = {}
         self.design: ControllerDesign | None = None
         """The loop's controller design, as it reported it when ready."""
+        self.drivers = self.spec.drivers
+        """The backend's kind, as the loop reported it when ready."""
+        self.fault_drills: tuple[str, ...] | None = None
+        """The backend's fault drills (`inject`); None: it has none (hardware)."""
         self.consoles: dict[str, float] = {}
         self._deadman_armed = False
         self._stop = threading.Event()
@@ -200,12 +201,21 @@ class ControlServer:
             message = parent_in.recv()
         except EOFError:
             raise LoopProcessError("the loop process ended while starting") from None
+        if isinstance(message, tuple) and message[0] == "failed":
+            raise LoopProcessError(f"the rig did not come up: {message[1]}")
         if not (isinstance(message, tuple) and message[0] == "ready"):
             raise LoopProcessError(f"the loop process said {message!r} instead of ready")
         self.realtime = dict(message[1])
         if not isinstance(message[2], SeaControllerDesign | PidControllerDesign):
             raise LoopProcessError(f"the loop process reported {message[2]!r} as its design")
         self.design = message[2]
+        capabilities = dict(message[3])
+        self.drivers = str(capabilities["drivers"])
+        faults = capabilities["faults"]
+        self.fault_drills = None if faults is None else tuple(str(f) for f in faults)
+        ankle, bowden, legs = capabilities["devices"]
+        segments = Segments(thigh_length_m=legs.thigh_length_m, shank_length_m=legs.shank_length_m)
+        self.description = describe_rig(ankle, bowden, segments)
 
     def _serve(self) -> None:
         session = self._session
@@ -308,7 +318,7 @@ class ControlServer:
             loop_since_start=self.stats.since_start(),
             realtime=self.realtime,
             drivers={
-                "kind": "simulated" if self.options.simulated else "can",
+                "kind": "simulated" if self.drivers == "sim" else self.drivers,
                 "health": health,
                 "newest_sample_age_ms": f"{age_ms:.1f}",
             },
@@ -392,7 +402,7 @@ class ControlServer:
     def _refusal(self, request: CommandRequest, key: str) -> str:
         """Why a command is refused before it reaches the loop; empty if it is not."""
         name = command_name(request)
-        known = (*COMMANDS, "inject") if self.options.simulated else COMMANDS
+        known = (*COMMANDS, "inject") if self.fault_drills is not None else COMMANDS
         if name not in known:
             return f"unknown command {name!r} ({', '.join(known)})"
         if key != self.keys.command and name != "estop":
@@ -400,8 +410,9 @@ class ControlServer:
         return ""
 
     def _inject(self, request: InjectCommand, who: str) -> Reply:
-        choices = ", ".join(f.value for f in InjectedFault)
-        if request.fault not in {f.value for f in InjectedFault}:
+        drills = self.fault_drills or ()
+        if request.fault not in drills:
+            choices = ", ".join(drills)
             return Reply(ok=False, state=self.state, error=f"fault must be one of {choices}")
         return self._loop_reply(self._ask_loop(("inject", request.fault, who)))
 

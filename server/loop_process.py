@@ -94,9 +94,11 @@ def _bring_up(spec: RigSpec, setup: RealtimeSetup, outbox: Connection) -> RigLoo
         outbox.send(("failed", f"{type(error).__name__}: {error}"))
         return None
     simulation = loop.backend.simulation
+    backend = loop.backend
     capabilities = {
-        "drivers": loop.backend.kind,
+        "drivers": backend.kind,
         "faults": list(simulation.faults) if simulation is not None else None,
+        "devices": (backend.ankle, backend.bowden, backend.segments),
     }
     outbox.send(("ready", setup.as_dict(), loop.design(), capabilities))
     return loop

@@ -123,10 +123,16 @@ def test_deadline_clock_returns_at_deadlines_and_skips_missed_ones() -> None:
         assert clock.wait() >= 0
     time.sleep(0.0045)  # at least four deadlines pass
     clock.wait()
+    woke_ns = time.monotonic_ns()
     assert clock.skipped >= 3
+    # the tick serves the newest deadline passed: its time is the wall clock's
+    assert clock.deadline_index == 5 + clock.skipped
+    deadline_ns = clock.start_ns + clock.deadline_index * 1_000_000
+    assert deadline_ns <= woke_ns
     before = time.monotonic_ns()
     clock.wait()
     assert time.monotonic_ns() >= before  # and it goes on from the next deadline
+    assert clock.deadline_index == 6 + clock.skipped
 
 
 _HOLD_LATENCY = """

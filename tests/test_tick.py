@@ -25,6 +25,7 @@ from drivers.interfaces import (
     AnkleProsthesisParams,
     BowdenActuatorParams,
     ImuSample,
+    LegSegments,
     MotorDrive,
     MotorDriveState,
     RigDevices,
@@ -136,6 +137,10 @@ class RecordingBackend:
     @property
     def bowden(self) -> BowdenActuatorParams:
         return self.sim.bowden
+
+    @property
+    def segments(self) -> LegSegments:
+        return self.sim.segments
 
     @property
     def simulation(self) -> SimulationControls:

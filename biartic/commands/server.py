@@ -2,6 +2,7 @@
 
     biartic server [--sim | --config RIG.toml] [--rig NAME] [--listen ENDPOINT]...
                    [--connect ENDPOINT]... [--deadman SECONDS] [--no-realtime]
+                   [--design-cache DIR]
 
 The default is the embedded one: the simulated rig, Zenoh in peer mode listening on
 tcp/127.0.0.1:7447, no router. A config file's errors name the file and the field and
@@ -56,12 +57,18 @@ def register(subparsers: Subparsers) -> None:
         help="do not ask for SCHED_FIFO, a pinned CPU, locked memory",
     )
     parser.add_argument("--cpu", type=int, help="CPU to pin the loop to (default: the last)")
+    parser.add_argument(
+        "--design-cache",
+        type=Path,
+        metavar="DIR",
+        help="where controller designs are kept (default $XDG_CACHE_HOME/biartic/designs)",
+    )
     parser.set_defaults(run=run)
 
 
 def server_options(args: argparse.Namespace) -> ServerOptions:
     """The options from the arguments; raises RigConfigError or ValueError."""
-    spec = load_rig_config(args.config) if args.config is not None else RigSpec()
+    spec = load_rig_config(args.config) if args.config is not None else RigSpec(drivers="sim")
     if args.rig is not None:
         spec = dataclasses.replace(spec, rig=check_rig_name(args.rig))
     if args.deadman is not None:
@@ -76,6 +83,8 @@ def server_options(args: argparse.Namespace) -> ServerOptions:
         if args.cpu not in os.sched_getaffinity(0):
             raise ValueError(f"--cpu {args.cpu} is not one of this process's CPUs")
         spec = dataclasses.replace(spec, cpu=args.cpu)
+    if args.design_cache is not None:
+        spec = dataclasses.replace(spec, design_cache=args.design_cache.resolve())
     listen = tuple(args.listen) if args.listen else (DEFAULT_ENDPOINT,)
     return ServerOptions(spec=spec, listen=listen, connect=tuple(args.connect))
 

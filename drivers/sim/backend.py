@@ -19,6 +19,7 @@ from drivers.backends import SimSettings
 from drivers.interfaces import (
     AnkleProsthesisParams,
     BowdenActuatorParams,
+    LegSegments,
     RigDevices,
     SimulationControls,
     SimulationTruth,
@@ -113,6 +114,11 @@ class SimulatedBackend:
     @property
     def bowden(self) -> BowdenActuatorParams:
         return self.config.bowden
+
+    @property
+    def segments(self) -> LegSegments:
+        wearer = self.config.wearer
+        return LegSegments(wearer.thigh_length_m, wearer.shank_length_m)
 
     @property
     def simulation(self) -> SimulationControls:
