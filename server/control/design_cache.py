@@ -133,9 +133,9 @@ class DesignCache:
         self._store(path, inputs, design)
         return design
 
-    def report(self) -> dict[str, object]:
+    def report(self) -> dict[str, str | list[str]]:
         """Where the designs came from, for the server's design reply."""
-        report: dict[str, object] = {"directory": str(self.directory)}
+        report: dict[str, str | list[str]] = {"directory": str(self.directory)}
         report.update({name: str(outcome) for name, outcome in self.outcomes.items()})
         if self.errors:
             report["errors"] = list(self.errors)
