@@ -767,3 +767,37 @@ def test_only_a_fault_reset_edge_leaves_fault(state: DriveState, cw: int, previo
         )
         assert cw & 0x8F == 0x0F
     assert after is not DriveState.FAULT or state is DriveState.FAULT
+
+
+def test_sdo_protocol_errors_answer_their_abort_codes(wire: Wire) -> None:
+    def request(*head: int) -> bytes:
+        wire.send(SDO_REQUEST, bytes(head).ljust(8, b"\0"))
+        (answer,) = wire.take_id(SDO_RESPONSE)
+        return answer
+
+    def abort_code(answer: bytes) -> int:
+        assert answer[0] == 0x80, answer.hex()
+        return int.from_bytes(answer[4:], "little")
+
+    wire.drive(_motor())
+    wire.take()
+    assert abort_code(request(0xC6, 0x17, 0x10, 0x00, 2)) == 0x0504_0001  # block download
+    assert request(0x40, 0x08, 0x10, 0x00)[0] == 0x41  # a segmented upload begins
+    assert abort_code(request(0x70)) == 0x0503_0000  # first segment with toggle 1
+    assert abort_code(request(0x60)) == 0x0504_0001  # no transfer left to continue
+    assert request(0x21, 0x17, 0x10, 0x00, 2)[0] == 0x60  # a segmented download begins
+    wire.tick(1_000 * MS)
+    assert wire.take() == []
+    wire.tick(1_001 * MS + 1)
+    (stalled,) = wire.take_id(SDO_RESPONSE)
+    assert abort_code(stalled) == 0x0504_0000
+    assert stalled[1:4] == bytes((0x17, 0x10, 0x00))
+
+
+def test_an_rpdo_of_the_wrong_length_is_dropped_with_an_emcy(wire: Wire) -> None:
+    motor = _motor()
+    _bring_up(wire, motor)
+    wire.send(RPDO1, bytes((CW_ENABLE, 0, 0xF4)))  # 3 bytes for a 4-byte mapping
+    frames = wire.sync()
+    assert _emcy_code(frames[EMCY]) == 0x8210
+    assert motor.commanded_current_A == 0.0
