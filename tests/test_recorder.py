@@ -233,7 +233,7 @@ def small_disk(tmp_path: Path) -> Iterator[Path]:
     mount_point = tmp_path / "small"
     mount_point.mkdir()
     done = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount_point)],
+        ["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(mount_point)],
         capture_output=True,
         check=False,
     )
@@ -260,4 +260,5 @@ def test_a_full_disk_is_an_error_the_rig_runs_on(server: ServerClient, small_dis
     (path,) = small_disk.glob("*.mcap")
     kept = read_session(path)  # what fitted reads back, tick by tick
     seqs = [s.seq for s in kept.samples]
+    assert seqs, "the disk holds at least a second of samples before it is full"
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
