@@ -47,3 +47,8 @@ class FaultCode(StrEnum):
     ANKLE_RANGE = "ankle_range"
     DEADMAN = "deadman"
     INTERNAL = "internal_error"
+    DRIVE_FAULT = "drive_fault"
+    """A drive reported a fault: an EMCY frame, or its statusword's fault bit."""
+    BUS_ERROR = "bus_error"
+    """The CAN bus: error passive, bus-off, a full transmit queue, or too many malformed
+    or unexpected frames."""

@@ -25,6 +25,7 @@ __all__ = [
     "AngleReading",
     "AngleSensor",
     "AnkleProsthesisParams",
+    "BackendFault",
     "BowdenActuatorParams",
     "DriverNotAnsweringError",
     "ForceReading",
@@ -158,6 +159,17 @@ class RigDevices:
     bowden_force_sensor: ForceSensor
     knee_encoder: AngleSensor
     shank_imu: Imu
+
+
+@dataclass(frozen=True, slots=True)
+class BackendFault:
+    """What a backend found wrong on its bus this cycle, beyond what the readings show."""
+
+    code: str
+    """"drive_fault" (an EMCY, a drive's statusword fault bit) or "bus_error" (error
+    passive, bus-off, a full transmit queue, too many malformed or unexpected frames)."""
+    detail: str
+    """Names the device and what it said, e.g. "ankle_drive: EMCY 0x2310 (overcurrent)"."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -302,6 +314,16 @@ class RigBackend(Protocol):
 
     def now_ns(self) -> int:
         """The clock of the readings' `time_ns`; their age is `now_ns() - time_ns`."""
+        ...
+
+    def check(self) -> BackendFault | None:
+        """After this tick's reads: a fault the bus itself reported, else None. Latched
+        by the backend until `clear_faults`; never waits."""
+        ...
+
+    def clear_faults(self) -> None:
+        """The operator's reset: forget latched faults (a drive in fault is asked to
+        reset at its next enable)."""
         ...
 
     def close(self) -> None:

@@ -200,6 +200,7 @@ class RigLoop:
             simulation = self.backend.simulation
             if simulation is not None:
                 simulation.inject("none")
+            self.backend.clear_faults()
             self.driver_health = "ok"
             self._enter(RigState.IDLE, f"reset by {who}")
         elif self.state is not RigState.IDLE:
@@ -282,14 +283,19 @@ class RigLoop:
             # read every device once, each reading with the time its device sampled it
             backend.sync(tick.t_s)
             frame = sensors.read()
-            # check that frame and this tick's timing: a fault latches before any write
+            # check that frame, the bus and this tick's timing: a fault latches before any
+            # write
             age_s, device = sensors.oldest_sample(backend.now_ns())
             self.oldest_sample_age_s = age_s
             moving = self.state is RigState.RUNNING or self.state is RigState.STOPPING
             # overruns matter while currents flow; idle, a late tick harms nothing
             code = gate.check(frame, lateness_s if moving else 0.0, age_s, device)
+            detail = gate.fault_detail
+            reported = backend.check()
+            if reported is not None and code is None:
+                code, detail = FaultCode(reported.code), reported.detail
             if code is not None and self.state not in (RigState.FAULT, RigState.ESTOP):
-                self.fault(code, gate.fault_detail)
+                self.fault(code, detail)
             # compute both currents; the stack writes nothing
             prosthesis_A, bowden_A = stack.compute(tick.t_s, frame)
             # limit: enable, start and stop ramps, end-stop ramps, saturation

@@ -23,6 +23,7 @@ from contract.states import FaultCode, RigState
 from drivers.backends import SimSettings
 from drivers.interfaces import (
     AnkleProsthesisParams,
+    BackendFault,
     BowdenActuatorParams,
     ImuSample,
     LegSegments,
@@ -115,6 +116,8 @@ class RecordingBackend:
         self.sim = SimulatedBackend(SimSettings(), normative_curves(p.gait_speed_m_s))
         self.sim.open()
         self.written = Written()
+        self.fault: BackendFault | None = None
+        """What the bus reports, as a CAN backend would (an EMCY, bus-off)."""
         inner = self.sim.devices
         self.imu = BrokenImu(inner)
         self._devices = dataclasses.replace(
@@ -163,6 +166,12 @@ class RecordingBackend:
 
     def now_ns(self) -> int:
         return self.sim.now_ns()
+
+    def check(self) -> BackendFault | None:
+        return self.fault
+
+    def clear_faults(self) -> None:
+        self.fault = None
 
     def close(self) -> None:
         for drive in (self._devices.ankle_drive, self._devices.bowden_drive):
@@ -223,6 +232,14 @@ def _bug(walk: Walk) -> None:
     walk.backend.imu.broken = True
 
 
+def _emcy(walk: Walk) -> None:
+    walk.backend.fault = BackendFault("drive_fault", "ankle_drive: EMCY 0x2310 (overcurrent)")
+
+
+def _bus_off(walk: Walk) -> None:
+    walk.backend.fault = BackendFault("bus_error", "drives: bus-off")
+
+
 FAULTS: dict[FaultCode, Callable[[Walk], None]] = {
     FaultCode.NON_FINITE_SENSOR: _inject("nan_ankle_angle"),
     FaultCode.STALE_SENSOR: _inject("stale_force"),
@@ -233,6 +250,8 @@ FAULTS: dict[FaultCode, Callable[[Walk], None]] = {
     FaultCode.ANKLE_RANGE: _inject("ankle_out_of_range"),
     FaultCode.DEADMAN: _deadman,
     FaultCode.INTERNAL: _bug,
+    FaultCode.DRIVE_FAULT: _emcy,
+    FaultCode.BUS_ERROR: _bus_off,
 }
 
 

@@ -18,6 +18,7 @@ from typing import Self
 from drivers.backends import SimSettings
 from drivers.interfaces import (
     AnkleProsthesisParams,
+    BackendFault,
     BowdenActuatorParams,
     LegSegments,
     RigDevices,
@@ -75,6 +76,13 @@ class SimulatedBackend:
 
     def now_ns(self) -> int:
         return self.rig.time_ns
+
+    def check(self) -> BackendFault | None:
+        """The simulator's faults all show in its readings (drivers/sim/faults.py)."""
+        return None
+
+    def clear_faults(self) -> None:
+        """Nothing latched here: the drills are cleared by `inject("none")`."""
 
     def close(self) -> None:
         if self._rig is not None:
