@@ -13,6 +13,7 @@ from typing import Any
 
 import msgspec
 
+from contract.description import RigDescription
 from contract.design import ControllerDesign
 from contract.messages import (
     ErrorReply,
@@ -38,6 +39,7 @@ MESSAGES: dict[str, Any] = {
     "ParamsError": ParamsError,
     "Reply": Reply,
     "ControllerDesign": ControllerDesign,
+    "RigDescription": RigDescription,
     "RecorderStatus": RecorderStatus,
     "ErrorReply": ErrorReply,
     "ReplayReply": ReplayReply,
