@@ -4,7 +4,8 @@
 
 The real-time runs (bench/realtime_loops.py) take 5 minutes each, three of them, then the
 operator console's cost (bench/console_cost.py), about two minutes, then a 10-minute
-recorded session (bench/recorder_cost.py); `--quick` or BENCH_QUICK=1 shortens each
+recorded session (bench/recorder_cost.py), then the start-up times (bench/startup.py),
+about two minutes; `--quick` or BENCH_QUICK=1 shortens each
 real-time run to 20 s, the console's window to 10 s and the session to 30 s for a
 developer trying the bench.
 """
@@ -26,10 +27,12 @@ from bench import (
     realtime_loops,
     recorder_cost,
     simulation,
+    startup,
 )
 from bench.recorder_cost import recorder_lines
 from bench.report import Results, machine, markdown
 from bench.report_console import console_lines
+from bench.report_startup import startup_lines
 from server.stack import ControllerKind
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     loops = realtime_loops.measure(loop_duration_s, say=_say)
     console = console_cost.measure(quick, say=_say)
     recorder = recorder_cost.measure(quick, say=_say)
+    starts = startup.measure(say=_say)
     results = Results(
         started=started,
         elapsed_s=time.perf_counter() - start_s,
@@ -106,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         realtime_loops=loops,
     )
     # section 4 follows report.markdown's sections, rendered apart (bench/report_console.py)
-    sections = [*console_lines(console), "", *recorder_lines(recorder)]
+    sections = [*console_lines(console), "", *recorder_lines(recorder), "", *startup_lines(starts)]
     text = markdown(results) + "\n" + "\n".join(sections) + "\n"
     OUTPUT.write_text(text, encoding="utf-8")
     _say(f"wrote {OUTPUT.relative_to(ROOT)} in {results.elapsed_s:.0f} s")
