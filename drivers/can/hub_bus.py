@@ -11,6 +11,9 @@ ACTIVE); a bus-off client's `send` raises until the hub restarts it. Frames carr
 `time.monotonic()` at reception as their timestamp. Filters are applied here, and a
 frame that does not match is skipped without ending a `recv(0)` early (which python-can's
 fallback filtering would do, PR #1686).
+Measured on the 2-CPU development VM (docs/can-transport.md): `recv(0)` on a drained bus
+2.5 us, `send` 3 us, a round trip between two processes through the hub 100-120 us at
+the median, 140-180 us p99.
 Dataflow position: under the drivers; its peer is the hub's relay thread.
 """
 
@@ -122,12 +125,16 @@ class HubBus(can.BusABC):
             raise self._gone(error) from error
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        deadline_s = None if timeout is None else time.monotonic() + timeout
+        deadline_s: float | None = None
         rx = self._rx
         while True:
             try:
                 size = self._sock.recv_into(rx)
             except BlockingIOError:
+                if timeout is not None and timeout <= 0.0:
+                    return None, True  # recv(0): the common case of a drained bus, at once
+                if deadline_s is None and timeout is not None:
+                    deadline_s = time.monotonic() + timeout
                 if not self._wait(deadline_s):
                     return None, True
                 continue

@@ -24,6 +24,8 @@ RPDO1 = struct.Struct("<Hh")
 TPDO1 = struct.Struct("<Hi")
 TPDO2 = struct.Struct("<ii")
 
+_pack_rpdo1 = RPDO1.pack_into
+
 I16_MIN, I16_MAX = -(1 << 15), (1 << 15) - 1
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
 _TWO_PI = 2.0 * math.pi
@@ -97,9 +99,18 @@ class DrivePdoCodec:
 
     def encode_rpdo1_into(self, buffer: bytearray, controlword: int, current_A: float) -> int:
         """Write RPDO1 into `buffer` (4 bytes or more); returns the per mille sent."""
-        per_mille = self.target_torque_per_mille(current_A)
-        RPDO1.pack_into(buffer, 0, controlword, per_mille)
-        return per_mille
+        # target_torque_per_mille inlined: this runs for each drive in every tick
+        per_mille = current_A * self._per_mille_per_A
+        if math.isnan(per_mille):
+            result = 0
+        elif per_mille >= self._per_mille_high:
+            result = self._per_mille_high
+        elif per_mille <= self._per_mille_low:
+            result = self._per_mille_low
+        else:
+            result = round(per_mille)
+        _pack_rpdo1(buffer, 0, controlword, result)
+        return result
 
     def encode_rpdo1(self, controlword: int, current_A: float) -> bytes:
         return RPDO1.pack(controlword, self.target_torque_per_mille(current_A))

@@ -3,8 +3,8 @@
 cantools reads the DBC once, at start-up; what it finds for each configured message
 becomes a `struct.Struct` (byte order, signedness and width of every signal) plus a scale
 and an offset per reading field, so the tick decodes a frame in one `unpack_from` and a
-multiply-add per field, about ten times faster than cantools' own decode
-(/work/shared/can/NOTES.md). What a Struct cannot say is refused here, naming the message
+multiply-add per field: 0.4-0.6 us a frame here, where cantools 45 takes 1.5-2 us
+(docs/can-transport.md). What a Struct cannot say is refused here, naming the message
 and the signal: a signal that does not start on a byte or is not 8, 16, 32 or 64 bits
 wide, a multiplexed one, a configured message or signal the DBC lacks. The device
 emulator uses the same codecs the other way (`encode_into`: SI -> frame).
@@ -67,6 +67,9 @@ class SensorCodec:
     __slots__ = (
         "_encode_steps",
         "_groups",
+        "_offsets",
+        "_positions",
+        "_scales",
         "_single",
         "_steps",
         "fields",
@@ -104,6 +107,9 @@ class SensorCodec:
             steps.append((g, p, layout.scale, layout.offset))
         self._steps = tuple(steps)
         self._single = self._groups[0] if len(self._groups) == 1 else None
+        self._positions = tuple(p for _, p, _, _ in steps)
+        self._scales = tuple(k for _, _, k, _ in steps)
+        self._offsets = tuple(o for _, _, _, o in steps)
         self._encode_steps = tuple(
             (layout, struct.Struct((">" if layout.big_endian else "<") + layout.code))
             for layout in layouts
@@ -120,7 +126,16 @@ class SensorCodec:
         single = self._single
         if single is not None:
             raw = single.codec.unpack_from(data, single.byte_offset)
-            return tuple([raw[p] * k + o for _, p, k, o in self._steps])
+            p, k, o = self._positions, self._scales, self._offsets
+            # unrolled for the rig's messages: half the time of a comprehension
+            n = len(p)
+            if n == 1:
+                return (raw[p[0]] * k[0] + o[0],)
+            if n == 3:
+                return (raw[p[0]] * k[0] + o[0], raw[p[1]] * k[1] + o[1], raw[p[2]] * k[2] + o[2])
+            return tuple(
+                [raw[i] * scale + offset for i, scale, offset in zip(p, k, o, strict=True)]
+            )
         raws = [g.codec.unpack_from(data, g.byte_offset) for g in self._groups]
         return tuple([raws[g][p] * k + o for g, p, k, o in self._steps])
 
