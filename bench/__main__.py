@@ -5,7 +5,8 @@
 The real-time runs (bench/realtime_loops.py) take 5 minutes each, three of them, then the
 operator console's cost (bench/console_cost.py), about two minutes, then a 10-minute
 recorded session (bench/recorder_cost.py), then the start-up times (bench/startup.py),
-about two minutes; `--quick` or BENCH_QUICK=1 shortens each
+about two minutes, then the CAN codecs and the local hub (bench/can_cycle.py), seconds;
+`--quick` or BENCH_QUICK=1 shortens each
 real-time run to 20 s, the console's window to 10 s and the session to 30 s for a
 developer trying the bench.
 """
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from bench import (
     allocation,
+    can_cycle,
     console_cost,
     control_tick,
     design,
@@ -97,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     console = console_cost.measure(quick, say=_say)
     recorder = recorder_cost.measure(quick, say=_say)
     starts = startup.measure(say=_say)
+    cans = can_cycle.measure(say=_say)
     results = Results(
         started=started,
         elapsed_s=time.perf_counter() - start_s,
@@ -111,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     # section 4 follows report.markdown's sections, rendered apart (bench/report_console.py)
     sections = [*console_lines(console), "", *recorder_lines(recorder), "", *startup_lines(starts)]
+    sections += ["", *can_cycle.can_lines(cans)]
     text = markdown(results) + "\n" + "\n".join(sections) + "\n"
     OUTPUT.write_text(text, encoding="utf-8")
     _say(f"wrote {OUTPUT.relative_to(ROOT)} in {results.elapsed_s:.0f} s")
