@@ -9,8 +9,8 @@ from __future__ import annotations
 import os
 
 from bench.startup import (
+    AVOIDABLE,
     ENTRY_MODULES,
-    HEAVY_MODULES,
     RETRY_PERIOD_MS,
     ImportTime,
     Start,
@@ -54,15 +54,17 @@ def _import_rows(imports: tuple[ImportTime, ...], names: dict[str, str]) -> list
 
 
 def _heavy_line(r: StartupResult) -> str:
-    if not r.warm_heavy:
-        return (
-            "With the designs in the cache, the modules of `biartic server` and a loop "
-            "process built on them import none of "
-            + ", ".join(f"`{m}`" for m in HEAVY_MODULES[:4])
-            + " (and tests/test_design_cache.py checks it)."
-        )
-    found = ", ".join(f"`{m}`" for m in r.warm_heavy)
-    return f"With the designs in the cache, the server's modules still import {found}."
+    avoidable = [m for m in r.warm_heavy if m in AVOIDABLE]
+    used = ", ".join(f"`{m}`" for m in r.warm_heavy if m not in AVOIDABLE) or "nothing heavy"
+    if avoidable:
+        found = ", ".join(f"`{m}`" for m in avoidable)
+        return f"With the designs in the cache, the server's modules still import {found}."
+    return (
+        "With the designs in the cache, the modules of `biartic server` and a loop process "
+        f"built on them import none of {', '.join(f'`{m}`' for m in AVOIDABLE)} "
+        f"(tests/test_design_cache.py checks it); of the modules above they import {used}, "
+        "which they use."
+    )
 
 
 def _load_lines(r: StartupResult) -> list[str]:

@@ -51,6 +51,8 @@ HEAVY_MODULES = (
     "control", "scipy", "scipy.signal", "matplotlib", "numpy", "zenoh", "viser", "msgspec",
     "mcap",
 )  # fmt: skip
+AVOIDABLE = ("control", "scipy", "scipy.signal", "matplotlib", "viser")
+"""What a server with its designs in the cache has no use for."""
 ENTRY_MODULES = (
     ("biartic.commands.server", "`biartic server`'s own process"),
     ("server.loop_process", "the loop process (what spawn imports)"),
