@@ -1,0 +1,225 @@
+"""`biartic emulate --config RIG.toml [--log FILE.log] [--fault NODE:KIND@SECONDS]...`
+
+The CAN rig of a RIG.toml, emulated on this machine: the simulated world of
+`drivers = "sim"` (its `[sim]` seed and mismatch, the `[params]` user mass and gait
+speed, the wearer walking by the normative curves of that speed) behind the emulated
+drives and sensor nodes of the `[can]` table, on the hubs of its channels
+(drivers/can/emulator/runner.py). The world runs one period per SYNC from the server
+and stands still without one. stderr says when the hubs are up, when the first SYNC
+came, when each fault struck, and at the end how fast SYNCs were answered; SIGINT or
+SIGTERM ends it with status 0, the log closed. A bad argument or config exits with 2,
+naming it. Dataflow position: entry point around the emulated rig.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import tomllib
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
+
+from biartic.commands.arguments import Subparsers
+from drivers.backends import SimSettings
+from drivers.can.config import NODE_NAMES, CanConfig, CanConfigError, load_can_config
+from drivers.can.emulator.fault_schedule import FORMAT, KINDS, ScheduledFault, parse_fault
+from drivers.can.hub_protocol import HubError
+
+if TYPE_CHECKING:
+    from drivers.can.sensor_codecs import SensorCodec
+
+PREFIX = "biartic emulate:"
+
+
+class EmulateConfigError(ValueError):
+    """A RIG.toml the emulator cannot run, naming the file and the field."""
+
+    def __init__(self, path: Path, field: str, problem: str) -> None:
+        super().__init__(f"{path}: {field}: {problem}")
+
+
+def register(subparsers: Subparsers) -> None:
+    parser = subparsers.add_parser(
+        "emulate",
+        help="the CAN rig of a RIG.toml, emulated on local hubs (drives, sensors, world)",
+        description="Emulate the CAN rig of a RIG.toml: its drives and sensor nodes in front "
+        "of the simulated world, on one local hub per channel. The world advances one period "
+        "per SYNC from the server.",
+    )
+    add = parser.add_argument
+    add("--config", type=Path, required=True, metavar="RIG.toml", help="the rig's config")
+    add(
+        "--log",
+        type=Path,
+        metavar="FILE.log",
+        help="every frame of every channel in candump -L format (CLOCK_MONOTONIC seconds); "
+        "fault times go to FILE.faults.json",
+    )
+    add(
+        "--fault",
+        type=_fault_argument,
+        action="append",
+        default=[],
+        metavar=FORMAT,
+        help=f"schedule a fault, SECONDS after the first SYNC; NODE: {', '.join(NODE_NAMES)}; "
+        f"KIND: {', '.join(KINDS)}, or none to clear (repeatable)",
+    )
+    parser.set_defaults(run=run)
+
+
+def _fault_argument(text: str) -> ScheduledFault:
+    try:
+        return parse_fault(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from drivers.can.emulator.runner import Emulator, EmulatorSettings  # noqa: PLC0415
+    from server.normative import normative_curves  # noqa: PLC0415
+
+    try:
+        name, can_config, sim = load_emulated_rig(args.config)
+        codecs = _codecs(args.config, can_config)
+        if args.log is not None:
+            _check_log(args.config, args.log, can_config)
+    except EmulateConfigError as error:
+        print(f"{PREFIX} error: {error}", file=sys.stderr)
+        return 2
+    settings = EmulatorSettings(
+        rig_name=name,
+        config=can_config,
+        codecs=codecs,
+        sim=sim,
+        gait=normative_curves(sim.gait_speed_m_s),
+        faults=tuple(args.fault),
+        log_path=args.log,
+    )
+    stops: list[int] = []
+
+    def stop(signum: int, _frame: FrameType | None) -> None:
+        stops.append(signum)
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with Emulator(settings, _say) as emulator:
+            _say(emulator.ready_line())
+            emulator.run(lambda: bool(stops))
+            _say(emulator.summary_line())
+    except (HubError, OSError) as error:
+        print(f"{PREFIX} error: {error}", file=sys.stderr)
+        return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def load_emulated_rig(path: Path) -> tuple[str, CanConfig, SimSettings]:
+    """The rig's name, its `[can]` table and its simulated world's settings."""
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise EmulateConfigError(path, "file", error.strerror or str(error)) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise EmulateConfigError(path, "file", f"is not valid TOML ({error})") from None
+    table = document.get("can")
+    if not isinstance(table, dict):
+        raise EmulateConfigError(path, "can", "missing: the emulator emulates a [can] rig")
+    try:
+        can_config = load_can_config(table, path.parent)
+    except CanConfigError as error:
+        raise EmulateConfigError(path, error.field, error.problem) from None
+    name, sim = _world(path, document)
+    return name, can_config, sim
+
+
+def _world(path: Path, document: dict[str, object]) -> tuple[str, SimSettings]:
+    """The rig's name and world from the rest of the file, through the server's loader."""
+    from server.rig_config import RigConfigError, load_rig_config  # noqa: PLC0415
+
+    try:
+        spec = load_rig_config(path)
+    except RigConfigError as error:
+        if error.field not in ("can", "rig.drivers"):
+            problem = str(error).removeprefix(f"{error.path}: {error.field}: ")
+            raise EmulateConfigError(path, error.field, problem) from None
+        return _world_without_can_support(path, document)
+    p = spec.params
+    return spec.rig, SimSettings(
+        seed=spec.seed,
+        mismatch=spec.mismatch,
+        user_mass_kg=p.user_mass_kg,
+        gait_speed_m_s=p.gait_speed_m_s,
+        period_s=spec.period_s,
+    )
+
+
+def _world_without_can_support(path: Path, document: dict[str, object]) -> tuple[str, SimSettings]:
+    """The same while server/rig_config.py does not know `[can]` and `drivers = "can"`:
+    only what the world needs, with the server's own checks of each value."""
+    from contract.bus import check_rig_name  # noqa: PLC0415
+    from server.params import ControlParams, ParamUpdateError, apply_update  # noqa: PLC0415
+
+    rig, params_table, sim = (_table(path, document, key) for key in ("rig", "params", "sim"))
+    name = rig.get("name", "demo")
+    try:
+        if not isinstance(name, str):
+            raise ValueError("must be a string")
+        check_rig_name(name)
+    except ValueError as error:
+        raise EmulateConfigError(path, "rig.name", str(error)) from None
+    try:
+        params = apply_update(ControlParams(), params_table) if params_table else ControlParams()
+    except ParamUpdateError as error:
+        field, problem = next(iter(error.problems.items()))
+        raise EmulateConfigError(path, f"params.{field}", problem) from None
+    seed = sim.get("seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise EmulateConfigError(path, "sim.seed", "must be a non-negative whole number")
+    mismatch = sim.get("mismatch", 0.0)
+    if isinstance(mismatch, bool) or not isinstance(mismatch, int | float):
+        raise EmulateConfigError(path, "sim.mismatch", "must be a number in [0, 0.5]")
+    if not 0.0 <= mismatch <= 0.5:
+        raise EmulateConfigError(path, "sim.mismatch", "must be a number in [0, 0.5]")
+    return name, SimSettings(
+        seed=seed,
+        mismatch=float(mismatch),
+        user_mass_kg=params.user_mass_kg,
+        gait_speed_m_s=params.gait_speed_m_s,
+    )
+
+
+def _table(path: Path, document: dict[str, object], key: str) -> dict[str, object]:
+    value = document.get(key, {})
+    if not isinstance(value, dict):
+        raise EmulateConfigError(path, key, f"must be a table, e.g. [{key}]")
+    return value
+
+
+def _codecs(path: Path, config: CanConfig) -> dict[str, SensorCodec]:
+    from drivers.can.sensor_codecs import load_sensor_codecs  # noqa: PLC0415
+
+    try:
+        return load_sensor_codecs(config)
+    except CanConfigError as error:
+        raise EmulateConfigError(path, error.field, error.problem) from None
+
+
+def _check_log(path: Path, log: Path, config: CanConfig) -> None:
+    """A candump line is split at spaces: a channel name with one would not read back."""
+    for key, channel in config.channels.items():
+        if any(c.isspace() for c in channel.channel):
+            raise EmulateConfigError(
+                path,
+                f"can.channels.{key}.channel",
+                f"{channel.channel!r} has white space, which a candump log cannot hold",
+            )
+    if not log.parent.is_dir():
+        raise EmulateConfigError(log, "--log", f"no directory {log.parent}")
