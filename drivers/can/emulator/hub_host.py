@@ -3,11 +3,14 @@
     python -m drivers.can.emulator.hub_host CHANNEL...
 
 Why a process of their own: every frame the emulator sends wakes the hub that relays
-it. In the emulator's process the relay thread then takes the GIL from the emulator on
-every send, and a woken hub process preempts the emulator on its CPU; either way one
-SYNC's eight answers cost 30-40 us each instead of 3. So the hubs run here, under
-SCHED_BATCH (a woken batch task does not preempt the task that woke it), and relay a
-cycle's answers in one go once the emulator waits again.
+it, and in the emulator's process the relay thread then takes the GIL from the emulator
+on every send: one SYNC's eight answers cost about 40 us each instead of a few (measured
+with cProfile at 1 kHz). Here the relay runs beside the emulator, on the other CPU when
+one is free. It stays at normal priority: under SCHED_BATCH (no wake-up preemption) the
+median answer came sooner, but on a loaded machine the hub was left unscheduled long
+enough for a master's queue to it to fill (an abstract socket's queue holds
+net.unix.max_dgram_qlen records, 10 here), and a master that cannot send sees a bus
+error.
 
 What it says on stdout, one line each: `ready` once every hub is up (or `error ...`
 and exit 1), then `joined CHANNEL` when a client of another process than the
@@ -55,8 +58,6 @@ def _await_master(hub: CanHub, emulator_pid: int) -> None:
 def main(channels: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    with contextlib.suppress(OSError):  # an older kernel or a policy that refuses it
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))  # threads inherit it
     emulator_pid = os.getppid()
     hubs: list[CanHub] = []
     try:
