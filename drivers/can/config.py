@@ -27,6 +27,10 @@
     message = "AnkleEncoder"
     signals = { angle_rad = "AnkleAngle" }
 
+    [can.wearer]                  # optional: the wearer's leg, for drawing and reports
+    thigh_length_m = 0.45
+    shank_length_m = 0.45
+
 Every error names the field (`can.drives.ankle_drive.node_id`). Roles are the names of
 `drivers.interfaces.RigDevices` that a CAN node serves. Dataflow position: start-up.
 """
@@ -34,7 +38,7 @@ Every error names the field (`can.drives.ankle_drive.node_id`). Roles are the na
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 DRIVE_ROLES = ("ankle_drive", "bowden_drive")
@@ -128,6 +132,15 @@ class SensorConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class WearerConfig:
+    """The wearer's leg in the rig (`RigBackend.segments`); the defaults are those of
+    the simulated wearer."""
+
+    thigh_length_m: float = 0.45
+    shank_length_m: float = 0.45
+
+
+@dataclass(frozen=True, slots=True)
 class CanConfig:
     master: MasterConfig
     channels: dict[str, ChannelConfig]
@@ -135,6 +148,7 @@ class CanConfig:
     sensor_channel: str
     dbc: Path
     sensors: dict[str, SensorConfig]
+    wearer: WearerConfig = field(default_factory=WearerConfig)
 
     def channel_of(self, node: str) -> ChannelConfig:
         """The channel a node (drive or sensor role) is on."""
@@ -170,8 +184,9 @@ def load_can_config(table: dict[str, object], base_dir: Path) -> CanConfig:
     for role, fields in SENSOR_FIELDS.items():
         sensors[role] = _sensor(role, sensors_table.table(role), fields)
     sensors_table.no_other(("channel", "dbc", *SENSOR_FIELDS))
-    root.no_other(("master", "channels", "drives", "sensors"))
-    return CanConfig(master, channels, drives, sensor_channel, dbc, sensors)
+    wearer = _wearer(root.table("wearer", required=False))
+    root.no_other(("master", "channels", "drives", "sensors", "wearer"))
+    return CanConfig(master, channels, drives, sensor_channel, dbc, sensors, wearer)
 
 
 class _Table:
@@ -233,6 +248,18 @@ def _master(t: _Table) -> MasterConfig:
         drain_budget_us=t.integer("drain_budget_us", 50, 900, defaults.drain_budget_us),
         max_bad_frames=t.integer("max_bad_frames", 0, 1_000_000, defaults.max_bad_frames),
     )
+
+
+def _wearer(t: _Table) -> WearerConfig:
+    defaults = WearerConfig()
+    t.no_other(("thigh_length_m", "shank_length_m"))
+    lengths = []
+    for key in ("thigh_length_m", "shank_length_m"):
+        length = t.number(key) if key in t.values else getattr(defaults, key)
+        if not 0.2 <= length <= 0.8:
+            raise CanConfigError(f"{t.path}.{key}", f"{length} m is not in [0.2, 0.8] m")
+        lengths.append(length)
+    return WearerConfig(*lengths)
 
 
 def _channel(name: str, t: _Table) -> ChannelConfig:
