@@ -2,7 +2,9 @@
 
 The server imports this and `drivers.interfaces`, nothing else of `drivers`; each
 backend's package is imported only when a config chooses it, so a server on the CAN rig
-never loads the simulator, and one on the simulator never loads python-can.
+never loads the simulator, and one on the simulator never loads python-can. The CAN
+rig's typed `[can]` config is re-exported here (it imports nothing but the standard
+library), so the server reads a RIG.toml without reaching past this module.
 Dataflow position: start-up of the loop process.
 """
 
@@ -10,9 +12,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from drivers.can.config import CanConfig, CanConfigError, load_can_config
 from drivers.interfaces import RigBackend, WearerGait
 
-__all__ = ["DRIVERS", "SimSettings", "open_backend"]
+__all__ = [
+    "DRIVERS",
+    "CanConfig",
+    "CanConfigError",
+    "SimSettings",
+    "load_can_config",
+    "open_backend",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,15 +39,24 @@ class SimSettings:
     period_s: float = 0.001
 
 
-DRIVERS = ("sim",)
-"""What `[rig] drivers` may say; "can" joins when the CAN drivers land."""
+DRIVERS = ("sim", "can")
+"""What `[rig] drivers` may say."""
 
 
-def open_backend(drivers: str, sim: SimSettings, gait: WearerGait) -> RigBackend:
+def open_backend(
+    drivers: str, sim: SimSettings, gait: WearerGait, can: CanConfig | None = None
+) -> RigBackend:
     """The backend a config names, not yet opened. `sim` and `gait` make the simulated
-    world (its wearer walks by `gait`); other backends ignore them."""
+    world (its wearer walks by `gait`); `can` is the CAN rig's `[can]`. Each backend
+    ignores what is not its own."""
     if drivers == "sim":
         from drivers.sim.backend import SimulatedBackend  # noqa: PLC0415 (chosen by config)
 
         return SimulatedBackend(sim, gait)
+    if drivers == "can":
+        if can is None:
+            raise ValueError('drivers "can" needs the [can] table of the rig config')
+        from drivers.can.backend import CanBackend  # noqa: PLC0415 (chosen by config)
+
+        return CanBackend(can)
     raise ValueError(f"drivers {drivers!r} is not one of {', '.join(DRIVERS)}")

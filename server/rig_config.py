@@ -2,7 +2,7 @@
 
     [rig]
     name = "lab-a"           # the <rig> of biartic/<rig>/...
-    drivers = "sim"          # the backend (drivers/backends.py): "sim"; "can" next
+    drivers = "sim"          # the backend (drivers/backends.py): "sim" or "can"
     [params]                 # any of the operator parameters (server/params.py)
     kappa = 0.3
     [safety]                 # any field of server.safety.SafetyLimits
@@ -12,6 +12,8 @@
     mismatch = 0.0
     [console]                # read by `biartic console --config` (the operator PIN)
     operator_pin = "4711"
+    [can.master]             # the CAN rig, for drivers = "can": drivers/can/config.py,
+    node_id = 127            # examples/rig-emulated.toml
 
 Every error names the file and the field. Dataflow position: start-up of the server.
 """
@@ -23,12 +25,12 @@ import tomllib
 from pathlib import Path
 
 from contract.bus import check_rig_name
-from drivers.backends import DRIVERS
+from drivers.backends import DRIVERS, CanConfig, CanConfigError, load_can_config
 from server.params import ControlParams, ParamUpdateError, apply_update
 from server.rig_loop import RigSpec
 from server.safety import SafetyLimits
 
-_SECTIONS = {"rig", "params", "safety", "sim", "console"}
+_SECTIONS = {"rig", "params", "safety", "sim", "console", "can"}
 """`[console]` (the operator PIN) is the console's to read: console/console_config.py."""
 
 
@@ -52,9 +54,28 @@ def load_rig_config(path: Path) -> RigSpec:
             raise RigConfigError(path, f"params.{field}", problem) from None
     limits = _dataclass_section(path, "safety", SafetyLimits, document.get("safety", {}))
     seed, mismatch = _sim_section(path, dict(document.get("sim", {})))
+    can = _can_section(path, document.get("can"), drivers)
     return RigSpec(
-        rig=name, drivers=drivers, params=params, limits=limits, seed=seed, mismatch=mismatch
+        rig=name,
+        drivers=drivers,
+        can=can,
+        params=params,
+        limits=limits,
+        seed=seed,
+        mismatch=mismatch,
     )
+
+
+def _can_section(path: Path, can: dict[str, object] | None, drivers: str) -> CanConfig | None:
+    """The `[can]` table, its DBC relative to the file; required by drivers = "can"."""
+    if can is None:
+        if drivers == "can":
+            raise RigConfigError(path, "can", 'missing: drivers = "can" needs a [can] table')
+        return None
+    try:
+        return load_can_config(can, path.parent)
+    except CanConfigError as error:
+        raise RigConfigError(path, error.field, error.problem) from None
 
 
 def _read_document(path: Path) -> dict[str, dict[str, object]]:

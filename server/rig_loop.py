@@ -30,7 +30,7 @@ import msgspec
 from contract.design import ControllerDesign
 from contract.messages import Event, TelemetrySample
 from contract.states import EventKind, FaultCode, RigState
-from drivers.backends import SimSettings, open_backend
+from drivers.backends import CanConfig, SimSettings, open_backend
 from drivers.interfaces import DriverNotAnsweringError, RigBackend, WearerGait
 from server.clock import Tick
 from server.control.design_cache import DesignCache
@@ -51,6 +51,8 @@ class RigSpec:
     rig: str = "demo"
     drivers: str = "sim"
     """The backend, `[rig] drivers` of the rig config (drivers/backends.py)."""
+    can: CanConfig | None = None
+    """The CAN rig's channels, drives and sensor nodes (`[can]`), for `drivers = "can"`."""
     params: ControlParams = field(default_factory=ControlParams)
     param_table: ParamTable = PARAM_TABLE
     """The rig's parameter ranges and slew rates (server/params.py): the controllers'
@@ -122,7 +124,7 @@ class RigLoop:
                 gait_speed_m_s=p.gait_speed_m_s,
                 period_s=spec.period_s,
             )
-            backend = open_backend(spec.drivers, settings, curves)
+            backend = open_backend(spec.drivers, settings, curves, spec.can)
             bring_up(backend)
         self.backend = backend
         self.designs = DesignCache(spec.design_cache)
