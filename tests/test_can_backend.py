@@ -348,6 +348,15 @@ def test_a_refused_send_is_a_bus_error_and_never_retried(master: Master) -> None
     assert fault.detail == "drives: sending RPDO1 of ankle_drive failed: Transmit buffer full"
 
 
+def test_a_bus_that_is_gone_is_a_bus_error_not_an_exception(master: Master) -> None:
+    master.run(2)
+    master.rig.master_buses[master.rig.config.channels["sensors"].channel].shutdown()
+    master.cycle()  # returns: the tick goes on to write zero
+    fault = _fault(master.backend)
+    assert fault.code == "bus_error"
+    assert fault.detail.startswith("sensors: ")
+
+
 def test_too_many_bad_frames_are_a_bus_error(master: Master) -> None:
     master.run(2)
     limit = master.rig.config.master.max_bad_frames

@@ -138,7 +138,11 @@ class CanCycle:
         while True:
             got = False
             for channel, bus, routes in channels:
-                msg = bus.recv(0.0)
+                try:
+                    msg = bus.recv(0.0)
+                except (can.CanError, OSError) as error:  # a bus gone: never retried here
+                    channel.bus_error(f"receiving failed: {error}")
+                    continue
                 if msg is None:
                     continue
                 got = True
