@@ -73,6 +73,7 @@ class CanBackend:
         self._devices: RigDevices | None = None
         self._cycle: CanCycle | None = None
         self._bringup: DriveBringUp | None = None
+        self._first_sync = True
 
     # the lifecycle ------------------------------------------------------------------------
 
@@ -135,6 +136,13 @@ class CanBackend:
         cycle = self._cycle
         if cycle is None or self._stage is not _Stage.ENABLED:
             raise RuntimeError(f"the CAN rig is {self._stage.name.lower()}: enable it first")
+        if self._first_sync:
+            # bring-up's readings are as old as the loop's way from `enable` to its first
+            # tick (the controllers are built in between): this tick, idle, waits for
+            # its frames as bring-up did, or it would find them stale
+            self._first_sync = False
+            cycle.sync(t_s, FIRST_FRAMES_DRAIN_NS)
+            return
         cycle.sync(t_s)
 
     def now_ns(self) -> int:

@@ -94,8 +94,9 @@ class CanCycle:
         self._next_heartbeat_us: int | None = None
         self._budget_ns = drain_budget_us * 1000
 
-    def sync(self, t_s: float) -> None:
-        """One cycle, for the tick's deadline `t_s`: SYNC, the heartbeat when due, drain."""
+    def sync(self, t_s: float, budget_ns: int | None = None) -> None:
+        """One cycle, for the tick's deadline `t_s`: SYNC, the heartbeat when due, drain
+        (for `budget_ns`, by default the configured drain budget)."""
         for channel, _, _ in self._channels:
             channel.send(self._sync, "SYNC")
         t_us = round(t_s * 1e6)
@@ -106,7 +107,7 @@ class CanCycle:
             due = t_us if due is None else due
             due += self._heartbeat_period_us
             self._next_heartbeat_us = due if due > t_us else t_us + self._heartbeat_period_us
-        self.drain(self._budget_ns)
+        self.drain(self._budget_ns if budget_ns is None else budget_ns)
         self.check_bus_states()
 
     def sync_without_heartbeat(self, budget_ns: int) -> None:
