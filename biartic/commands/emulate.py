@@ -1,4 +1,5 @@
-"""`biartic emulate --config RIG.toml [--log FILE.log] [--fault NODE:KIND@SECONDS]...`
+"""`biartic emulate --config RIG.toml [--log FILE.log] [--fault NODE:KIND@SECONDS]...
+[--refuse DRIVE:INDEX:SUB]...`
 
 The CAN rig of a RIG.toml, emulated on this machine: the simulated world of
 `drivers = "sim"` (its `[sim]` seed and mismatch, the `[params]` user mass and gait
@@ -23,7 +24,7 @@ from typing import TYPE_CHECKING
 
 from biartic.commands.arguments import Subparsers
 from drivers.backends import SimSettings
-from drivers.can.config import NODE_NAMES, CanConfig, CanConfigError, load_can_config
+from drivers.can.config import DRIVE_ROLES, NODE_NAMES, CanConfig, CanConfigError, load_can_config
 from drivers.can.emulator.fault_schedule import FORMAT, KINDS, ScheduledFault, parse_fault
 from drivers.can.hub_protocol import HubError
 
@@ -66,7 +67,32 @@ def register(subparsers: Subparsers) -> None:
         help=f"schedule a fault, SECONDS after the first SYNC; NODE: {', '.join(NODE_NAMES)}; "
         f"KIND: {', '.join(KINDS)}, or none to clear (repeatable)",
     )
+    add(
+        "--refuse",
+        type=_refusal_argument,
+        action="append",
+        default=[],
+        metavar="DRIVE:INDEX:SUB",
+        help="the drive answers every SDO write of this object with an abort, e.g. "
+        "ankle_drive:0x6060:0 (a drill of a refused bring-up step; repeatable)",
+    )
     parser.set_defaults(run=run)
+
+
+def _refusal_argument(text: str) -> tuple[str, int, int]:
+    drive, _, rest = text.partition(":")
+    index_text, _, sub_text = rest.partition(":")
+    if drive not in DRIVE_ROLES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: {drive!r} is not a drive ({', '.join(DRIVE_ROLES)})"
+        )
+    try:
+        index, subindex = int(index_text, 0), int(sub_text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not DRIVE:INDEX:SUB") from None
+    if not (0 <= index <= 0xFFFF and 0 <= subindex <= 0xFF):
+        raise argparse.ArgumentTypeError(f"{text!r}: INDEX is 16 bits, SUB 8 bits")
+    return drive, index, subindex
 
 
 def _fault_argument(text: str) -> ScheduledFault:
@@ -96,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
         gait=normative_curves(sim.gait_speed_m_s),
         faults=tuple(args.fault),
         log_path=args.log,
+        refusals=tuple(args.refuse),
     )
     stops: list[int] = []
 
@@ -108,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
             _say(emulator.ready_line())
             emulator.run(lambda: bool(stops))
             _say(emulator.summary_line())
+    except KeyError as error:  # a --refuse of an object the drive does not have
+        print(f"{PREFIX} error: --refuse: {error.args[0]}", file=sys.stderr)
+        return 2
     except (HubError, OSError) as error:
         print(f"{PREFIX} error: {error}", file=sys.stderr)
         return 1

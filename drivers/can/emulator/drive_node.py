@@ -25,7 +25,7 @@ from drivers.can.config import DriveConfig
 from drivers.can.emulator.drive_objects import DriveObjects
 from drivers.can.emulator.drive_states import CW_FAULT_RESET, DriveState, next_state
 from drivers.can.emulator.node_faults import NodeFault
-from drivers.can.emulator.object_dictionary import SdoAbortError
+from drivers.can.emulator.object_dictionary import SdoAbortCode, SdoAbortError
 from drivers.can.emulator.pdo_channels import PdoChannel
 from drivers.can.emulator.sdo_server import SdoServer
 from drivers.interfaces import MotorDriveState
@@ -163,6 +163,23 @@ class EmulatedDrive:
         elif fault is NodeFault.NONE and previous is NodeFault.BUS_OFF:
             self._emcy(EmcyCode.BUS_OFF_RECOVERED)
         self._update_current()
+
+    def refuse_writes(self, index: int, subindex: int) -> None:
+        """Answer every write of this object with an SDO abort (invalid value), as a
+        drive whose firmware does not take the setting would: a drill of bring-up's
+        refusal. KeyError if the drive has no such writable object."""
+        try:
+            entry = self.od.entry(index, subindex)
+        except SdoAbortError:
+            raise KeyError(f"0x{index:04X}:{subindex:02X} is not an object of the drive") from None
+        if not entry.access.writable:
+            raise KeyError(f"0x{index:04X}:{subindex:02X} is not writable")
+        where = f"0x{index:04X}:{subindex:02X}"
+
+        def refuse(_value: int) -> None:
+            raise SdoAbortError(SdoAbortCode.INVALID_VALUE, f"{where}: refused (--refuse)")
+
+        entry.check = refuse
 
     # what the objects read and write ----------------------------------------------------
 

@@ -59,6 +59,8 @@ class EmulatorSettings:
     gait: WearerGait
     faults: tuple[ScheduledFault, ...] = ()
     log_path: Path | None = None
+    refusals: tuple[tuple[str, int, int], ...] = ()
+    """(drive, index, sub-index) of each object whose SDO writes the drive refuses."""
 
 
 @dataclass(slots=True)
@@ -202,6 +204,8 @@ class Emulator:
                 self._log = FrameLog(self.settings.log_path)
             s = self.settings
             self._rig = EmulatedRig(s.config, s.codecs, s.sim, s.gait, self._send, self._bus_off)
+            for drive, index, subindex in s.refusals:
+                self._rig.drives[drive].refuse_writes(index, subindex)
         except BaseException:
             self.close()
             raise
