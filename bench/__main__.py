@@ -5,10 +5,12 @@
 The real-time runs (bench/realtime_loops.py) take 5 minutes each, three of them, then the
 operator console's cost (bench/console_cost.py), about two minutes, then a 10-minute
 recorded session (bench/recorder_cost.py), then the start-up times (bench/startup.py),
-about two minutes, then the CAN codecs and the local hub (bench/can_cycle.py), seconds;
-`--quick` or BENCH_QUICK=1 shortens each
-real-time run to 20 s, the console's window to 10 s and the session to 30 s for a
-developer trying the bench.
+about two minutes, then the CAN codecs and the local hub (bench/can_cycle.py), seconds,
+then the CAN rig (bench/can_rig.py: bus load, the backend's cycle against `biartic
+emulate`, the server's loop on the emulated rig beside the simulated one), about four
+minutes; `--quick` or BENCH_QUICK=1 shortens each real-time run to 20 s, the console's
+window to 10 s, the session to 30 s and the CAN rig's runs to seconds for a developer
+trying the bench.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 from bench import (
     allocation,
     can_cycle,
+    can_rig,
     console_cost,
     control_tick,
     design,
@@ -33,6 +36,7 @@ from bench import (
 )
 from bench.recorder_cost import recorder_lines
 from bench.report import Results, machine, markdown
+from bench.report_can_rig import can_rig_lines
 from bench.report_console import console_lines
 from bench.report_startup import startup_lines
 from server.stack import ControllerKind
@@ -100,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     recorder = recorder_cost.measure(quick, say=_say)
     starts = startup.measure(say=_say)
     cans = can_cycle.measure(say=_say)
+    can_rig_result = can_rig.measure(quick, say=_say)
     results = Results(
         started=started,
         elapsed_s=time.perf_counter() - start_s,
@@ -114,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     # section 4 follows report.markdown's sections, rendered apart (bench/report_console.py)
     sections = [*console_lines(console), "", *recorder_lines(recorder), "", *startup_lines(starts)]
-    sections += ["", *can_cycle.can_lines(cans)]
+    sections += ["", *can_cycle.can_lines(cans), "", *can_rig_lines(can_rig_result)]
     text = markdown(results) + "\n" + "\n".join(sections) + "\n"
     OUTPUT.write_text(text, encoding="utf-8")
     _say(f"wrote {OUTPUT.relative_to(ROOT)} in {results.elapsed_s:.0f} s")
