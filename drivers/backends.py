@@ -3,8 +3,9 @@
 The server imports this and `drivers.interfaces`, nothing else of `drivers`; each
 backend's package is imported only when a config chooses it, so a server on the CAN rig
 never loads the simulator, and one on the simulator never loads python-can. The CAN
-rig's typed `[can]` config is re-exported here (it imports nothing but the standard
-library), so the server reads a RIG.toml without reaching past this module.
+rig's typed `[can]` config and the calibration file are re-exported here (they import
+nothing but the standard library), so the server reads a RIG.toml and finds its
+calibration without reaching past this module.
 Dataflow position: start-up of the loop process.
 """
 
@@ -12,14 +13,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from drivers.calibration_file import CalibrationFile, CalibrationFileError, calibration_path
 from drivers.can.config import CanConfig, CanConfigError, load_can_config
 from drivers.interfaces import RigBackend, WearerGait
 
 __all__ = [
     "DRIVERS",
+    "CalibrationFile",
+    "CalibrationFileError",
     "CanConfig",
     "CanConfigError",
     "SimSettings",
+    "calibration_path",
     "load_can_config",
     "open_backend",
 ]
@@ -44,11 +49,16 @@ DRIVERS = ("sim", "can")
 
 
 def open_backend(
-    drivers: str, sim: SimSettings, gait: WearerGait, can: CanConfig | None = None
+    drivers: str,
+    sim: SimSettings,
+    gait: WearerGait,
+    can: CanConfig | None = None,
+    calibration: CalibrationFile | None = None,
 ) -> RigBackend:
     """The backend a config names, not yet opened. `sim` and `gait` make the simulated
-    world (its wearer walks by `gait`); `can` is the CAN rig's `[can]`. Each backend
-    ignores what is not its own."""
+    world (its wearer walks by `gait`); `can` is the CAN rig's `[can]`, `calibration`
+    where it keeps its calibration (None: in memory only). Each backend ignores what is
+    not its own (the simulated rig keeps its calibration in memory)."""
     if drivers == "sim":
         from drivers.sim.backend import SimulatedBackend  # noqa: PLC0415 (chosen by config)
 
@@ -58,5 +68,5 @@ def open_backend(
             raise ValueError('drivers "can" needs the [can] table of the rig config')
         from drivers.can.backend import CanBackend  # noqa: PLC0415 (chosen by config)
 
-        return CanBackend(can)
+        return CanBackend(can, calibration)
     raise ValueError(f"drivers {drivers!r} is not one of {', '.join(DRIVERS)}")

@@ -5,7 +5,8 @@ interfaces. The control stack sees only these readings (SI units, sensor frames)
 writes only motor currents; it never sees simulator internals. Each reading carries the
 time its device sampled it (`time_ns`, on the backend's clock `RigBackend.now_ns`), so
 the server sees the age of every device on its own. A `RigBackend` is one rig's devices
-with their lifecycle; what only a simulator can do is the optional `SimulationControls`.
+with their lifecycle; what only a simulator can do is the optional `SimulationControls`,
+and a backend whose readings are zeroed by a calibration offers `RigCalibration`.
 Dataflow position: `read sensors` and `write commands` of the server loop.
 """
 
@@ -27,6 +28,8 @@ __all__ = [
     "AnkleProsthesisParams",
     "BackendFault",
     "BowdenActuatorParams",
+    "Calibration",
+    "CalibrationOffsets",
     "DriverNotAnsweringError",
     "ForceReading",
     "ForceSensor",
@@ -36,6 +39,7 @@ __all__ = [
     "MotorDrive",
     "MotorDriveState",
     "RigBackend",
+    "RigCalibration",
     "RigDevices",
     "SimulationControls",
     "SimulationTruth",
@@ -193,6 +197,60 @@ DEVICE_NAMES = (
 """The roles of `RigDevices`, in the order the server reads them."""
 
 
+@dataclass(frozen=True, slots=True)
+class CalibrationOffsets:
+    """What a backend subtracts from each raw reading before the server sees it
+    (calibrated = raw - offset), in the readings' own units."""
+
+    load_cell_N: float = 0.0
+    """The load cell's tare: its reading with the cable slack."""
+    gyro_bias_rad_s: float = 0.0
+    """The gyroscope's reading with the shank still."""
+    prosthesis_motor_rad: float = 0.0
+    """The prosthesis motor encoder (motor side) where the series spring's torque is zero."""
+    ankle_encoder_rad: float = 0.0
+    """The ankle encoder's reading in the reference pose (0 rad: neutral)."""
+    knee_encoder_rad: float = 0.0
+    """The knee encoder's reading in the reference pose (0 rad: extended)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """One calibration of a rig: its offsets and when they were taken."""
+
+    offsets: CalibrationOffsets
+    taken_at: str
+    """ISO 8601 in UTC, e.g. "2026-03-02T10:15:00+00:00"; "as built" for a simulator's."""
+
+
+class RigCalibration(Protocol):
+    """The capability of a backend whose readings are zeroed by a calibration.
+
+    The server collects a run of readings while idle, computes the offsets and hands
+    them here (server/calibration.py); the backend applies them in its decoding, so
+    every reading the server sees is calibrated, and keeps them (the CAN rig in a file
+    next to its RIG.toml). `start` is refused while `calibrated` is False."""
+
+    @property
+    def calibrated(self) -> bool: ...
+
+    @property
+    def calibration(self) -> Calibration | None:
+        """The calibration applied now; None: the readings are raw."""
+        ...
+
+    @property
+    def summary(self) -> str:
+        """For the status: where the calibration came from, or why there is none."""
+        ...
+
+    def apply(self, calibration: Calibration) -> str:
+        """Subtract its offsets from every reading from the next one on, and keep it.
+        Returns where it was kept (a file, or "" in memory only); raises OSError when it
+        could not be saved, with the offsets applied all the same."""
+        ...
+
+
 class WearerGait(Protocol):
     """A normative gait at one speed, on a uniform phase grid: what a simulated wearer
     walks by. The server's normative curves implement it; the simulator only reads it."""
@@ -255,6 +313,12 @@ class SimulationControls(Protocol):
 
     def set_user_mass(self, mass_kg: float) -> None: ...
 
+    def hold_reference_pose(self, hold: bool) -> None:
+        """The wearer does what an operator asks before a calibration: stands with the
+        knee extended, the shank still, the foot neutral and unloaded, the cable slack
+        (True), or walks on from where it stopped (False)."""
+        ...
+
     def truth(self) -> SimulationTruth: ...
 
 
@@ -293,6 +357,11 @@ class RigBackend(Protocol):
         """The simulator's drills and wearer changes; None on hardware."""
         ...
 
+    @property
+    def calibration(self) -> RigCalibration | None:
+        """The offsets of its readings; None: nothing to zero, calibrated as built."""
+        ...
+
     def open(self) -> None:
         """Reach every device (a simulator builds its world)."""
         ...
@@ -300,7 +369,8 @@ class RigBackend(Protocol):
     def configure(self) -> None: ...
 
     def calibrate(self) -> None:
-        """Zero what needs zeroing (a no-op on the simulator)."""
+        """Apply the calibration kept from an earlier run, if any (the CAN rig's file);
+        taking a new one is the server's `calibrate` command (`RigCalibration`)."""
         ...
 
     def enable(self) -> None:

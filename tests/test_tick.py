@@ -29,6 +29,7 @@ from drivers.interfaces import (
     LegSegments,
     MotorDrive,
     MotorDriveState,
+    RigCalibration,
     RigDevices,
     SimulationControls,
     SimulationTruth,
@@ -148,6 +149,10 @@ class RecordingBackend:
     @property
     def simulation(self) -> SimulationControls:
         return self.sim
+
+    @property
+    def calibration(self) -> RigCalibration:
+        return self.sim.calibration
 
     def open(self) -> None:
         self.sim.open()

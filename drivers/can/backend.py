@@ -2,7 +2,8 @@
 
     open       one python-can bus per channel (any interface), the DBC's codecs
     configure  every drive from reset communication to NMT start (drivers/can/bringup.py)
-    calibrate  nothing is zeroed yet
+    calibrate  the calibration file beside the RIG.toml, if there is one and it is this
+               rig's (drivers/can/calibration.py); otherwise uncalibrated
     enable     every drive to operation enabled; canopen's threads end; then SYNCs
                until each device has sent its first frame (a missing sensor node fails
                here, naming itself)
@@ -28,7 +29,9 @@ from typing import Self
 
 import can
 
+from drivers.calibration_file import CalibrationFile
 from drivers.can.bringup import BringUpError, DriveBringUp
+from drivers.can.calibration import CanCalibration
 from drivers.can.channel import CanChannel, FaultLatch
 from drivers.can.config import CanConfig
 from drivers.can.cycle import CanCycle, Route, route_key
@@ -62,8 +65,10 @@ class CanBackend:
 
     kind = "can"
 
-    def __init__(self, config: CanConfig) -> None:
+    def __init__(self, config: CanConfig, calibration: CalibrationFile | None = None) -> None:
+        """`calibration`: where the rig keeps its calibration (None: in memory only)."""
         self.config = config
+        self._calibration = CanCalibration(calibration)
         self._ankle = AnkleProsthesisParams()
         self._bowden = BowdenActuatorParams()
         self._latch = FaultLatch()
@@ -113,9 +118,10 @@ class CanBackend:
         self._stage = _Stage.CONFIGURED
 
     def calibrate(self) -> None:
-        """Nothing is zeroed yet: the load-cell tare, gyroscope bias and encoder zeros
-        will come here, from the first frames."""
+        """The calibration kept in the file, if any: the load-cell tare, gyroscope bias
+        and encoder zeros of an earlier `calibrate` command."""
         self._require(_Stage.CONFIGURED, "calibrate")
+        self._calibration.load()
 
     def enable(self) -> None:
         self._require(_Stage.CONFIGURED, "enable")
@@ -217,6 +223,10 @@ class CanBackend:
         return None
 
     @property
+    def calibration(self) -> CanCalibration:
+        return self._calibration
+
+    @property
     def cycle(self) -> CanCycle:
         """The cyclic part, for test harnesses and benchmarks."""
         if self._cycle is None:
@@ -278,6 +288,9 @@ class CanBackend:
             config.master.node_id,
             config.master.heartbeat_period_ms,
             config.master.drain_budget_us,
+        )
+        self._calibration.bind(
+            self._drives["ankle_drive"], ankle_encoder, knee_encoder, load_cell, imu
         )
         self._devices = RigDevices(
             ankle_drive=self._drives["ankle_drive"],

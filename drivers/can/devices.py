@@ -7,7 +7,9 @@ has not been heard from keeps its old reading and its old time, so the server's
 per-device stale check sees it; nothing here makes up a fresh value. A drive's
 `command_current` puts its RPDO1 on the wire at once: controlword "enable operation"
 while the backend wants it enabled, the target torque per mille of the rated current,
-saturated at the drive's limit, and zero whenever a fault is latched.
+saturated at the drive's limit, and zero whenever a fault is latched. A calibration's
+offsets are applied here, as frames are decoded (`offset_rad`, `tare_N`,
+`bias_offset_rad_s`, set by the backend): the readings the server sees are calibrated.
 Dataflow position: `read sensors` and `write commands`, on the CAN rig.
 """
 
@@ -59,6 +61,7 @@ class CanDrive:
         "config",
         "enabled",
         "name",
+        "offset_rad",
         "statusword",
     )
 
@@ -78,6 +81,8 @@ class CanDrive:
         """The backend wants it in operation enabled (from `enable` to `close`)."""
         self.statusword = 0
         """The newest statusword (TPDO1)."""
+        self.offset_rad = 0.0
+        """Subtracted from the encoder's position: its zero at zero spring torque."""
         self._controlword = Controlword.SHUTDOWN
         self._recovering = 0
         """TPDO1s left for a fault reset to reach operation enabled; 0: not resetting."""
@@ -128,6 +133,7 @@ class CanDrive:
 
     def on_tpdo1(self, data: Data, now_ns: int) -> None:
         statusword, position_rad = self._codec.decode_tpdo1(data)
+        position_rad -= self.offset_rad
         self.statusword = statusword
         self._tpdo1_ns = now_ns
         s = self._state
@@ -190,50 +196,56 @@ class CanDrive:
 class CanAngleSensor:
     """An absolute joint encoder on the sensor bus."""
 
-    __slots__ = ("_codec", "_reading")
+    __slots__ = ("_codec", "_reading", "offset_rad")
 
     def __init__(self, codec: SensorCodec) -> None:
         self._codec = codec
         self._reading = AngleReading(0.0, 0)
+        self.offset_rad = 0.0
+        """The raw angle of the reference pose."""
 
     def read(self) -> AngleReading:
         return self._reading
 
     def on_frame(self, data: Data, now_ns: int) -> None:
-        self._reading = AngleReading(self._codec.decode(data)[0], now_ns)
+        self._reading = AngleReading(self._codec.decode(data)[0] - self.offset_rad, now_ns)
 
 
 class CanForceSensor:
     """The load cell's node on the sensor bus."""
 
-    __slots__ = ("_codec", "_reading")
+    __slots__ = ("_codec", "_reading", "tare_N")
 
     def __init__(self, codec: SensorCodec) -> None:
         self._codec = codec
         self._reading = ForceReading(0.0, 0)
+        self.tare_N = 0.0
+        """The raw force with the cable slack."""
 
     def read(self) -> ForceReading:
         return self._reading
 
     def on_frame(self, data: Data, now_ns: int) -> None:
-        self._reading = ForceReading(self._codec.decode(data)[0], now_ns)
+        self._reading = ForceReading(self._codec.decode(data)[0] - self.tare_N, now_ns)
 
 
 class CanImu:
     """The shank IMU's node; its codec gives the fields in ImuSample's order."""
 
-    __slots__ = ("_codec", "_reading")
+    __slots__ = ("_codec", "_reading", "bias_offset_rad_s")
 
     def __init__(self, codec: SensorCodec) -> None:
         self._codec = codec
         self._reading = ImuSample(0.0, 0.0, 0.0, 0)
+        self.bias_offset_rad_s = 0.0
+        """The gyroscope's raw reading with the shank still."""
 
     def read(self) -> ImuSample:
         return self._reading
 
     def on_frame(self, data: Data, now_ns: int) -> None:
         gyro, forward, along = self._codec.decode(data)
-        self._reading = ImuSample(gyro, forward, along, now_ns)
+        self._reading = ImuSample(gyro - self.bias_offset_rad_s, forward, along, now_ns)
 
 
 CanSensor = CanAngleSensor | CanForceSensor | CanImu

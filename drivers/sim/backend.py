@@ -5,7 +5,11 @@ and enable (the last three do nothing here), then per tick `sync(t_s)`, which le
 world run up to the tick's deadline with the currents the drives hold (several periods
 after a stall, as a real world would), and reads and writes of `devices`. Its readings
 are stamped with the world's own time, so their age is what it would be on hardware.
-It is also its own `SimulationControls`: fault drills and wearer changes.
+It is also its own `SimulationControls`: fault drills and wearer changes. It starts
+calibrated (its encoders and load cell read true zero as built; its gyroscope has the
+bias a real one has), and a calibration runs on it as on hardware: its wearer holds the
+reference pose while asked to, and the offsets found are applied to its devices and
+kept in memory.
 Dataflow position: the world, behind `read sensors` and `write commands`.
 """
 
@@ -20,6 +24,8 @@ from drivers.interfaces import (
     AnkleProsthesisParams,
     BackendFault,
     BowdenActuatorParams,
+    Calibration,
+    CalibrationOffsets,
     LegSegments,
     RigDevices,
     SimulationControls,
@@ -51,6 +57,7 @@ class SimulatedBackend:
         self._gait = gait
         self._rig: SimulatedRig | None = None
         self._faulty: FaultyDevices | None = None
+        self._calibration = SimCalibration(self)
 
     # the lifecycle ------------------------------------------------------------------------
 
@@ -132,6 +139,10 @@ class SimulatedBackend:
     def simulation(self) -> SimulationControls:
         return self
 
+    @property
+    def calibration(self) -> SimCalibration:
+        return self._calibration
+
     # SimulationControls -------------------------------------------------------------------
 
     @property
@@ -156,6 +167,9 @@ class SimulatedBackend:
         wearer = self.rig.wearer
         wearer.params = dataclasses.replace(wearer.params, user_mass_kg=mass_kg)
 
+    def hold_reference_pose(self, hold: bool) -> None:
+        self.rig.hold_reference_pose(hold)
+
     def truth(self) -> SimulationTruth:
         w = self.rig.wearer
         return SimulationTruth(
@@ -165,3 +179,34 @@ class SimulatedBackend:
             stride_time_s=w.stride_time_s,
             gait_phase=w.phase,
         )
+
+
+class SimCalibration:
+    """The simulated rig's `RigCalibration`: always calibrated, offsets in memory."""
+
+    def __init__(self, backend: SimulatedBackend) -> None:
+        self._backend = backend
+        self._calibration = Calibration(CalibrationOffsets(), "as built")
+
+    @property
+    def calibrated(self) -> bool:
+        return True
+
+    @property
+    def calibration(self) -> Calibration:
+        return self._calibration
+
+    @property
+    def summary(self) -> str:
+        taken = self._calibration.taken_at
+        return "as built (simulated)" if taken == "as built" else f"taken {taken} (in memory)"
+
+    def apply(self, calibration: Calibration) -> str:
+        rig, o = self._backend.rig, calibration.offsets
+        rig.force_sensor.tare_N = o.load_cell_N
+        rig.imu.bias_offset_rad_s = o.gyro_bias_rad_s
+        rig.ankle_drive.offset_rad = o.prosthesis_motor_rad
+        rig.ankle_encoder.offset_rad = o.ankle_encoder_rad
+        rig.knee_encoder.offset_rad = o.knee_encoder_rad
+        self._calibration = calibration
+        return ""

@@ -3,7 +3,9 @@
 Each device reads the plant and wearer through its sensor model (quantisation, filtering,
 noise, bias) and implements the interface of `drivers.interfaces`, exactly like the CAN
 devices will. `sample()` is the device's own 1 kHz sampling, called by the simulated rig
-after the physics step. Dataflow position: `read sensors` / `write commands`.
+after the physics step. Each has the zero a calibration sets (`offset_rad`, `tare_N`,
+`bias_offset_rad_s`: subtracted from what it reports; 0 as built).
+Dataflow position: `read sensors` / `write commands`.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ class SimulatedMotorDrive:
         "_velocity_rad_s",
         "commanded_current_A",
         "current_limit_A",
+        "offset_rad",
     )
 
     def __init__(
@@ -56,6 +59,7 @@ class SimulatedMotorDrive:
         self.commanded_current_A = 0.0
         self._last_position_rad = 0.0
         self._velocity_rad_s = 0.0
+        self.offset_rad = 0.0
         self._state = MotorDriveState(0.0, 0.0, 0.0)
 
     def read(self) -> MotorDriveState:
@@ -74,12 +78,14 @@ class SimulatedMotorDrive:
         self._last_position_rad = position
         self._velocity_rad_s += self._alpha * (raw_velocity - self._velocity_rad_s)
         current = self.commanded_current_A + self._rng.gauss(0.0, self._current_noise_A)
-        self._state = MotorDriveState(position, self._velocity_rad_s, current, time_ns)
+        self._state = MotorDriveState(
+            position - self.offset_rad, self._velocity_rad_s, current, time_ns
+        )
 
     def reset_encoder(self, shaft_angle_rad: float) -> None:
         self._last_position_rad = _quantise(shaft_angle_rad, self._counts_step_rad)
         self._velocity_rad_s = 0.0
-        self._state = MotorDriveState(self._last_position_rad, 0.0, 0.0)
+        self._state = MotorDriveState(self._last_position_rad - self.offset_rad, 0.0, 0.0)
 
     def __enter__(self) -> Self:
         return self
@@ -96,46 +102,56 @@ class SimulatedMotorDrive:
 class SimulatedAngleEncoder:
     """An absolute joint encoder of `counts_per_rev` counts."""
 
-    __slots__ = ("_reading", "_step_rad")
+    __slots__ = ("_reading", "_step_rad", "offset_rad")
 
     def __init__(self, counts_per_rev: int) -> None:
         self._step_rad = _TWO_PI / counts_per_rev
+        self.offset_rad = 0.0
         self._reading = AngleReading(0.0)
 
     def read(self) -> AngleReading:
         return self._reading
 
     def sample(self, angle_rad: float, time_ns: int) -> None:
-        self._reading = AngleReading(_quantise(angle_rad, self._step_rad), time_ns)
+        angle = _quantise(angle_rad, self._step_rad) - self.offset_rad
+        self._reading = AngleReading(angle, time_ns)
 
 
 class SimulatedForceSensor:
     """The load cell at the heel end of the cable: the cable force plus white noise."""
 
-    __slots__ = ("_noise_N", "_reading", "_rng")
+    __slots__ = ("_noise_N", "_reading", "_rng", "tare_N")
 
     def __init__(self, noise_N: float, rng: random.Random) -> None:
         self._noise_N = noise_N
         self._rng = rng
+        self.tare_N = 0.0
         self._reading = ForceReading(0.0)
 
     def read(self) -> ForceReading:
         return self._reading
 
     def sample(self, force_N: float, time_ns: int) -> None:
-        self._reading = ForceReading(force_N + self._rng.gauss(0.0, self._noise_N), time_ns)
+        noisy = force_N + self._rng.gauss(0.0, self._noise_N)
+        self._reading = ForceReading(noisy - self.tare_N, time_ns)
 
 
 class SimulatedShankImu:
     """Gyroscope and accelerometer on the shank, from the wearer's segment kinematics."""
 
-    __slots__ = ("_bias_rad_s", "_params", "_rng", "_sample")
+    __slots__ = ("_bias_rad_s", "_params", "_rng", "_sample", "bias_offset_rad_s")
 
     def __init__(self, params: ShankImuParams, rng: random.Random) -> None:
         self._params = params
         self._rng = rng
         self._bias_rad_s = rng.uniform(-params.gyro_bias_max_rad_s, params.gyro_bias_max_rad_s)
+        self.bias_offset_rad_s = 0.0
         self._sample = ImuSample(0.0, 0.0, 9.81)
+
+    @property
+    def bias_rad_s(self) -> float:
+        """The gyroscope's true bias, for test harnesses: what a calibration should find."""
+        return self._bias_rad_s
 
     def read(self) -> ImuSample:
         return self._sample
@@ -145,6 +161,7 @@ class SimulatedShankImu:
         gauss = self._rng.gauss
         # Gyro sign: positive when the distal end moves backward (docs/conventions.md).
         omega = -wearer.shank_velocity_rad_s + self._bias_rad_s + gauss(0.0, p.gyro_noise_rad_s)
+        omega -= self.bias_offset_rad_s
         # Hip fixed in the treadmill frame; knee on the thigh; IMU on the shank.
         lt = wearer.params.thigh_length_m
         d = p.distance_below_knee_m

@@ -135,6 +135,17 @@ class SimulatedRig:
     def time_s(self) -> float:
         return self.wearer.time_s
 
+    def hold_reference_pose(self, hold: bool) -> None:
+        """The wearer stands in the reference pose of a calibration (True) or walks on
+        (False); either way the rig is placed at rest in the new pose, the spring
+        unloaded and the cable slack, as at the start, so the step leaves no transient."""
+        w = self.wearer
+        w.hold(hold)
+        slack_m = self.config.initial_cable_slack_m
+        self.plant.settle(w.ankle_angle_kin_rad, w.knee_angle_rad, slack_m)
+        self.ankle_drive.reset_encoder(self.plant.ankle_motor_angle_rad)
+        self.bowden_drive.reset_encoder(self.plant.bowden_motor_angle_rad)
+
     def advance(self, dt_s: float) -> None:
         """Let dt_s of physics pass with the currents the drives hold, then sample sensors."""
         w = self.wearer

@@ -4,7 +4,9 @@ The person's thigh and knee follow normative kinematics over the true gait phase
 shank angle (thigh minus knee) gives what the shank gyroscope sees. In stance the person
 loads the prosthesis with a fraction of the normative ankle moment. The wearer is told
 its gait curves (injected: this package imports nothing of the project) and advances its
-true gait phase with a seeded stride-to-stride variation of the stride time.
+true gait phase with a seeded stride-to-stride variation of the stride time. Asked to
+(`hold`), it stands still in the reference pose of a calibration instead, its phase
+held, and walks on from there when released.
 Dataflow position: the world behind the simulated devices.
 """
 
@@ -74,6 +76,7 @@ class SimulatedWearer:
         "_table",
         "ankle_angle_kin_rad",
         "ankle_velocity_kin_rad_s",
+        "holding",
         "knee_angle_rad",
         "knee_velocity_rad_s",
         "load_moment_Nm",
@@ -112,7 +115,32 @@ class SimulatedWearer:
         self.ankle_angle_kin_rad = 0.0
         self.ankle_velocity_kin_rad_s = 0.0
         self.load_moment_Nm = 0.0
+        self.holding = False
+        """Standing still in the reference pose (`hold`)."""
         self._evaluate()
+
+    def hold(self, hold: bool) -> None:
+        """Stand still with the knee extended, the shank vertical and the foot neutral on
+        the ground carrying no weight (True); walk on from the held phase (False)."""
+        self.holding = hold
+        if not hold:
+            self._evaluate()
+            return
+        for name in (
+            "thigh_angle_rad",
+            "thigh_velocity_rad_s",
+            "thigh_acceleration_rad_s2",
+            "knee_angle_rad",
+            "knee_velocity_rad_s",
+            "shank_angle_rad",
+            "shank_velocity_rad_s",
+            "shank_acceleration_rad_s2",
+            "ankle_angle_kin_rad",
+            "ankle_velocity_kin_rad_s",
+            "load_moment_Nm",
+        ):
+            setattr(self, name, 0.0)
+        self.stance = True
 
     def change_gait(self, gait: WearerGait) -> None:
         """Walk a new gait (e.g. another treadmill speed) from the next heel strike on."""
@@ -125,6 +153,8 @@ class SimulatedWearer:
     def advance(self, dt_s: float) -> bool:
         """Move time on by dt_s; returns True when a heel strike happened in this step."""
         self.time_s += dt_s
+        if self.holding:
+            return False
         self.phase += dt_s / self.stride_time_s
         heel_strike = self.phase >= 1.0
         if heel_strike:
