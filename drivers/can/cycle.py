@@ -63,6 +63,15 @@ def is_informational(error_class: int, data: bytes | bytearray) -> bool:
     return True
 
 
+def is_rx_overflow(error_class: int, data: bytes | bytearray) -> bool:
+    """A controller's error frame saying its receive queue overflowed (frames lost)."""
+    return bool(
+        error_class & ErrorClass.CONTROLLER
+        and len(data) > 1
+        and data[1] & ControllerStatus.RX_OVERFLOW
+    )
+
+
 class CanCycle:
     """SYNC, heartbeat and drain over the configured channels."""
 
@@ -93,6 +102,8 @@ class CanCycle:
         self._heartbeat_period_us = heartbeat_period_ms * 1000
         self._next_heartbeat_us: int | None = None
         self._budget_ns = drain_budget_us * 1000
+        self._ticked = False
+        """Whether a tick's `sync` has drained: until then nobody drained the buses."""
 
     def sync(self, t_s: float, budget_ns: int | None = None) -> None:
         """One cycle, for the tick's deadline `t_s`: SYNC, the heartbeat when due, drain
@@ -108,6 +119,7 @@ class CanCycle:
             due += self._heartbeat_period_us
             self._next_heartbeat_us = due if due > t_us else t_us + self._heartbeat_period_us
         self.drain(self._budget_ns if budget_ns is None else budget_ns)
+        self._ticked = True
         self.check_bus_states()
 
     def sync_without_heartbeat(self, budget_ns: int) -> None:
@@ -183,5 +195,11 @@ class CanCycle:
 
     def _error_frame(self, channel: CanChannel, msg: can.Message) -> None:
         error_class = msg.arbitration_id
+        if not self._ticked and is_rx_overflow(error_class, msg.data):
+            # between bring-up and the first tick (the controllers are built meanwhile,
+            # seconds on a cold design cache) nobody drains, and the drives' heartbeats
+            # overflow the receive queue. What was lost is said again: a drive's state
+            # is in its next TPDO1, which the first tick's SYNC brings.
+            return
         if not is_informational(error_class, msg.data):
             channel.bus_error(f"error frame: {describe(error_class, msg.data)}")
