@@ -148,6 +148,15 @@ class EmulatedDrive:
         self._timers(now_ns)
         self._update_current()
 
+    def next_timer_ns(self) -> int | None:
+        """When the heartbeat consumer times out (the master's heartbeat lost), if it
+        watches one: the owner calls `tick` then, as a drive's timer fires on time."""
+        if not self._powered or self.fault is NodeFault.BUS_OFF:
+            return None
+        seen = self._master_seen_ns
+        timeout_ns = (self.od.value(0x1016, 1) & 0xFFFF) * 1_000_000
+        return seen + timeout_ns + 1 if seen is not None and timeout_ns else None
+
     def inject(self, fault: NodeFault, emcy_code: int = EmcyCode.OVER_CURRENT) -> None:
         """Show a fault from now on (NONE clears it); see node_faults.py."""
         if fault is NodeFault.NAN:

@@ -134,6 +134,11 @@ class EmulatedRig:
         for node in self.nodes.values():
             node.tick(now_ns)
 
+    def next_timer_ns(self) -> int | None:
+        """The earliest heartbeat timeout a drive watches for, if any."""
+        due = [t for drive in self.drives.values() if (t := drive.next_timer_ns()) is not None]
+        return min(due, default=None)
+
     def inject(self, node: str, fault: NodeFault) -> None:
         self.nodes[node].inject(fault)
 

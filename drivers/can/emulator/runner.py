@@ -4,7 +4,7 @@
 the config's "biartic-hub" channels run in a child process the emulator starts and
 stops (hub_host.py says why); any other python-can interface, a lab's vcan say, is
 opened as it is. The emulator joins each channel as one client for all of that
-channel's nodes; the server joins as another. The main loop waits in `poll` for frames,
+channel's nodes; the server joins as another. The main loop waits in `select` for frames,
 at most 1 ms, so the drives' timers run every millisecond or more often whether SYNCs
 come or not; it drains every bus with `recv(0)`, hands each frame to the rig (rig.py:
 the world runs one period per SYNC cycle), lets due periods run, applies due faults,
@@ -245,23 +245,25 @@ class Emulator:
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Serve the buses until `should_stop()` says so (checked every pass)."""
         rig = self.rig
-        poller = select.poll()
-        for channel in self._channels.values():
-            fd = channel.fileno()
-            if fd is not None:
-                poller.register(fd, select.POLLIN)
+        readable = [fd for c in self._channels.values() if (fd := c.fileno()) is not None]
         channels = tuple(self._channels.values())
         by_name = {channel.name: channel for channel in channels}
         host = self._host
         if host is not None:
-            poller.register(host.fileno(), select.POLLIN)
+            readable.append(host.fileno())
         monotonic_ns = time.monotonic_ns
         for channel in channels:  # a lab bus has no hub to tell who joined: on at once
             if not channel.on_hub:
                 channel.powered = True
                 rig.power_on(channel.key, monotonic_ns())
         while not should_stop():
-            poller.poll(POLL_MS)
+            # at most 1 ms, or until a drive's heartbeat consumer times out: select's
+            # timeout has microseconds, poll's whole milliseconds would make it late
+            due_ns = rig.next_timer_ns()
+            wait_s = POLL_MS * 1e-3
+            if due_ns is not None:
+                wait_s = min(wait_s, max(due_ns - monotonic_ns(), 0) * 1e-9)
+            select.select(readable, (), (), wait_s)
             drained = True
             while drained:  # until a pass over every bus finds nothing more
                 drained = False
