@@ -27,7 +27,9 @@ from console.rig_client import RigClient
 from console.status_view import error_markdown
 from contract.messages import ParamInfo, RecorderStatus, Status
 
-BUTTONS = ("Start", "Stop", "Reset", "Marker")
+BUTTONS = ("Start", "Stop", "Reset", "Marker", "Calibrate")
+"""Each sends its command (its label in lower case); "Calibrate" only while idle, which
+the server checks: a refusal shows here, the calibration's result in the events."""
 REPLAY_NOTE = "**Replay: controls of the live rig are off.**"
 
 

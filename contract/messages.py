@@ -149,8 +149,10 @@ class Status(msgspec.Struct, frozen=True, kw_only=True):
     realtime: dict[str, str]
     """How the loop process was set up: scheduler, cpu, memory lock, with any warning."""
     drivers: dict[str, str]
-    """Driver health: `kind` (simulated or can), `health` (ok or fault) and
-    `newest_sample_age_ms` (age of the oldest device's newest sample)."""
+    """Driver health: `kind` (simulated or can), `health` (ok or fault),
+    `newest_sample_age_ms` (age of the oldest device's newest sample), and from servers
+    that calibrate, `calibrated` (yes, no, or not needed) and `calibration` (where the
+    offsets came from, or why there are none); a client must accept their absence."""
     telemetry_dropped: int
     """Samples the publisher could not keep up with (0 in normal operation)."""
     consoles: int

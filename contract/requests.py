@@ -70,6 +70,11 @@ class MarkerCommand(_Command, frozen=True, tag="marker"):
     text: str = ""
 
 
+class CalibrateCommand(_Command, frozen=True, tag="calibrate"):
+    """Idle only: zero the readings over the next ticks, with the cable slack, the shank
+    still and the foot in the reference pose; the result comes as events."""
+
+
 class InjectCommand(_Command, frozen=True, tag="inject"):
     """A simulated fault at the hardware boundary (the simulated rig only); `none` ends it."""
 
@@ -77,7 +82,13 @@ class InjectCommand(_Command, frozen=True, tag="inject"):
 
 
 CommandRequest = (
-    StartCommand | StopCommand | EstopCommand | ResetCommand | MarkerCommand | InjectCommand
+    StartCommand
+    | StopCommand
+    | EstopCommand
+    | ResetCommand
+    | MarkerCommand
+    | CalibrateCommand
+    | InjectCommand
 )
 
 

@@ -33,6 +33,8 @@ class EventKind(StrEnum):
     PARAM = "param"
     MARKER = "marker"
     COMMAND = "command"
+    CALIBRATION = "calibration"
+    """A calibration's start, each offset it found, and its end or failure."""
 
 
 class FaultCode(StrEnum):

@@ -58,6 +58,7 @@ from server.rig_loop import COMMANDS, RigSpec, prepare_change
 from server.telemetry_pump import TelemetryPump
 from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
 
+_CALIBRATED = {True: "yes", False: "no", None: "not needed"}
 _REPLY_TIMEOUT_S = 2.0
 _STATUS_PERIOD_S = 0.5
 _CONSOLE_CURRENT_S = 2.0
@@ -130,6 +131,8 @@ class ControlServer:
         """The backend's kind, as the loop reported it when ready."""
         self.fault_drills: tuple[str, ...] | None = None
         """The backend's fault drills (`inject`); None: it has none (hardware)."""
+        self.calibration: tuple[bool | None, str] = (None, "nothing to zero")
+        """(calibrated, where from) as the loop last reported; None: nothing to zero."""
         self.consoles: dict[str, float] = {}
         self._deadman_armed = False
         self._stop = threading.Event()
@@ -211,6 +214,8 @@ class ControlServer:
         self.design = message[2]
         capabilities = dict(message[3])
         self.drivers = str(capabilities["drivers"])
+        calibrated, summary = capabilities["calibration"]
+        self.calibration = (None if calibrated is None else bool(calibrated), str(summary))
         faults = capabilities["faults"]
         self.fault_drills = None if faults is None else tuple(str(f) for f in faults)
         ankle, bowden, legs = capabilities["devices"]
@@ -321,6 +326,8 @@ class ControlServer:
                 "kind": "simulated" if self.drivers == "sim" else self.drivers,
                 "health": health,
                 "newest_sample_age_ms": f"{age_ms:.1f}",
+                "calibrated": _CALIBRATED[self.calibration[0]],
+                "calibration": self.calibration[1],
             },
             telemetry_dropped=self._ring.dropped,
             consoles=live,
@@ -350,6 +357,9 @@ class ControlServer:
                     return
             elif message[0] == "reply":
                 self._pending.resolve(int(message[1]), message)
+            elif message[0] == "calibration":
+                calibrated = None if message[1] is None else bool(message[1])
+                self.calibration = (calibrated, str(message[2]))
 
     def _track(self, event: Event) -> None:
         self.state = event.state or self.state

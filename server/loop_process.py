@@ -5,7 +5,8 @@ threads or sockets with the bus process, and it talks to nothing but its parent:
 - telemetry and the loop timing go out through shared memory (server/telemetry_ring.py),
   one row per tick, and a byte on `notify_fd` wakes the publisher;
 - commands, parameter sets and fault drills come in on `inbox` and are handled
-  between ticks; their replies and every event go out on `outbox`;
+  between ticks; their replies, every event and each change of the calibration go out
+  on `outbox`;
 - E-STOP and the deadman are counters in the shared header, read at the top of every
   tick, so no queue can delay them.
 The backend is built and brought up here, in the process that owns the hardware. Each
@@ -73,6 +74,9 @@ def run_loop_process(
             if loop.applied_changed:
                 ring.write_applied(loop.applied)
                 loop.applied_changed = False
+            if loop.calibrator.changed:
+                loop.calibrator.changed = False
+                outbox.send(("calibration", *loop.calibrator.status()))
             ring.write(sample, round(lateness_s * 1e9), time.monotonic_ns() - tick.monotonic_ns)
             try:  # noqa: SIM105 (a bare try costs nothing per tick; suppress() is an object)
                 os.write(notify_fd, b"\x01")
@@ -95,8 +99,12 @@ def _bring_up(spec: RigSpec, setup: RealtimeSetup, outbox: Connection) -> RigLoo
         return None
     simulation = loop.backend.simulation
     backend = loop.backend
+    calibrated, summary = loop.calibrator.status()
+    if calibrated is False:
+        print(f"biartic server: warning: not calibrated: {summary}", file=sys.stderr, flush=True)
     capabilities = {
         "drivers": backend.kind,
+        "calibration": (calibrated, summary),
         "faults": list(simulation.faults) if simulation is not None else None,
         "devices": (backend.ankle, backend.bowden, backend.segments),
     }

@@ -63,6 +63,7 @@ def load_rig_config(path: Path) -> RigSpec:
         limits=limits,
         seed=seed,
         mismatch=mismatch,
+        config_file=path.resolve(),
     )
 
 

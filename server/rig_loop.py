@@ -3,8 +3,11 @@
 States (contract/states.py): idle (currents zero, everything measured and published),
 running (the currents fade in over `stop_ramp_s` after start), stopping (they fade to
 zero over `stop_ramp_s`, then idle), estop and fault (zero current, latched until
-`reset`). E-STOP is accepted in every state; `start` is refused from estop and fault.
-Every change is an event with its tick seq.
+`reset`). E-STOP is accepted in every state; `start` is refused from estop and fault,
+and on a backend that is not calibrated. `calibrate` (idle only) collects a run of
+readings over the next ticks, at the end of each, and then computes and applies the
+offsets (server/calibration.py); its start, each offset and its end or failure are
+events. Every change is an event with its tick seq.
 
 `RigLoop.tick` is the whole tick in dataflow order: the backend's `sync`, read every
 device once -> check that frame and the tick's timing -> the stack computes both
@@ -30,8 +33,15 @@ import msgspec
 from contract.design import ControllerDesign
 from contract.messages import Event, TelemetrySample
 from contract.states import EventKind, FaultCode, RigState
-from drivers.backends import CanConfig, SimSettings, open_backend
+from drivers.backends import (
+    CalibrationFile,
+    CanConfig,
+    SimSettings,
+    calibration_path,
+    open_backend,
+)
 from drivers.interfaces import DriverNotAnsweringError, RigBackend, WearerGait
+from server.calibration import CalibrationLimits, Calibrator
 from server.clock import Tick
 from server.control.design_cache import DesignCache
 from server.control.design_summary import controller_design
@@ -41,7 +51,11 @@ from server.reference import ReferenceTable
 from server.safety import SafetyGate, SafetyLimits
 from server.stack import ControllerKind, ControlStack
 
-COMMANDS = ("start", "stop", "estop", "reset", "marker")
+COMMANDS = ("start", "stop", "estop", "reset", "marker", "calibrate")
+NOT_CALIBRATED = (
+    "start refused: the rig is not calibrated; send calibrate with the cable slack, the "
+    "shank still and the foot in the reference pose"
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +86,17 @@ class RigSpec:
     design_cache: Path | None = None
     """Where the controller designs are kept (server/control/design_cache.py); None:
     $XDG_CACHE_HOME/biartic/designs."""
+    config_file: Path | None = None
+    """The RIG.toml it came from: its calibration is kept beside it
+    (`RIG.calibration.toml`); None: in memory only."""
+    calibration: CalibrationLimits = field(default_factory=CalibrationLimits)
+    """How long a calibration collects and how still the rig must be."""
+
+    @property
+    def calibration_file(self) -> CalibrationFile | None:
+        if self.config_file is None:
+            return None
+        return CalibrationFile(calibration_path(self.config_file), self.rig)
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,7 +149,7 @@ class RigLoop:
                 gait_speed_m_s=p.gait_speed_m_s,
                 period_s=spec.period_s,
             )
-            backend = open_backend(spec.drivers, settings, curves, spec.can)
+            backend = open_backend(spec.drivers, settings, curves, spec.can, spec.calibration_file)
             bring_up(backend)
         self.backend = backend
         self.designs = DesignCache(spec.design_cache)
@@ -162,6 +187,12 @@ class RigLoop:
         self.driver_health = "ok"
         self.oldest_sample_age_s = 0.0
         """Age of this tick's oldest reading, for the status."""
+        self.calibrator = Calibrator(
+            backend,
+            spec.calibration,
+            spec.period_s,
+            lambda detail, who: self._event("calibration", detail, who=who),
+        )
 
     # commands ---------------------------------------------------------------------------
 
@@ -173,7 +204,12 @@ class RigLoop:
         if name == "marker":
             self._event("marker", text or "marker", who=who)
             return CommandResult(True)
-        handler = {"start": self._start, "stop": self._stop, "reset": self._reset}.get(name)
+        handler = {
+            "start": self._start,
+            "stop": self._stop,
+            "reset": self._reset,
+            "calibrate": self._calibrate,
+        }.get(name)
         if handler is None:
             return CommandResult(False, f"unknown command {name!r} (known: {', '.join(COMMANDS)})")
         return handler(who)
@@ -183,6 +219,11 @@ class RigLoop:
         if state is not RigState.IDLE:
             why = ": reset first" if state in (RigState.ESTOP, RigState.FAULT) else ""
             return CommandResult(False, f"start refused in state {state}{why}")
+        if self.calibrator.running:
+            return CommandResult(False, "start refused: a calibration is running")
+        calibration = self.backend.calibration
+        if calibration is not None and not calibration.calibrated:
+            return CommandResult(False, NOT_CALIBRATED)
         self.stack.start()
         self.gate.output_scale = 0.0  # fades in over stop_ramp_s: no torque step at start
         self.gate.enabled = True
@@ -208,6 +249,15 @@ class RigLoop:
         elif self.state is not RigState.IDLE:
             return CommandResult(False, f"reset refused in state {self.state}: stop first")
         return CommandResult(True)
+
+    def _calibrate(self, who: str) -> CommandResult:
+        """Start collecting a calibration's readings; its result comes as events."""
+        state = self.state
+        if state is not RigState.IDLE:
+            why = "reset first" if state in (RigState.ESTOP, RigState.FAULT) else "stop first"
+            return CommandResult(False, f"calibrate refused in state {state}: {why}")
+        refusal = self.calibrator.start(who)
+        return CommandResult(not refusal, refusal)
 
     def change_params(self, change: ParamChange) -> None:
         """Take a validated set: mass and speed now, kappa and k_A slewed from here."""
@@ -314,6 +364,11 @@ class RigLoop:
         except Exception as error:  # any bug in a tick must end at zero current, latched
             self.fault(FaultCode.INTERNAL, f"{type(error).__name__}: {error}")
             return self._write_zero(tick)
+        if self.calibrator.running:  # after the write: nothing here delays a drive
+            why_not = "" if self.state is RigState.IDLE else f"the rig left idle: {self.state}"
+            if why_not and self.faults:
+                why_not += f" ({self.faults[-1]})"
+            self.calibrator.tick(frame, age_s, why_not)
         sample = stack.sample(tick, frame, prosthesis_A, bowden_A)
         self._last_sample = sample
         return sample

@@ -3,7 +3,8 @@
 `RigLoop` builds the backend from its spec through the factory, brings it up over
 python-can (tests/can_wire.py: the emulated drives and sensor nodes with the simulated
 world behind them, one period per SYNC) and runs its tick, idle and then walking with
-both controllers, as the loop process would, only faster than the wall clock.
+both controllers (calibrated first, the wearer holding the pose), as the loop process
+would, only faster than the wall clock.
 """
 
 from __future__ import annotations
@@ -43,6 +44,12 @@ class Loop:
         spec = RigSpec(drivers="can", can=rig.config, realtime=False, limits=limits)
         self.loop = RigLoop(spec, self.events.append)
         self.seq = 0
+        # the CAN rig starts only calibrated: the wearer holds the pose while it is taken
+        rig.world.hold_reference_pose(True)
+        assert self.loop.command("calibrate", "test").ok
+        self.run(round(spec.calibration.duration_s / PERIOD_S) + 1)
+        rig.world.hold_reference_pose(False)
+        assert self.events[-1].detail == "calibration done: kept in memory only", self.events[-1]
 
     def run(self, ticks: int) -> list[TelemetrySample]:
         samples = []

@@ -142,7 +142,7 @@ def test_page_renders_the_leg_and_the_plots(bench: Bench, browser: Browser, tmp_
         for title in ("Ankle torque [Nm]", "Ankle angle [deg]", "Bowden force [N]",
                       "Knee torque [Nm]", "Gait phase [-]"):  # fmt: skip
             assert page.get_by_text(title).count() >= 1
-        for label in ("Start", "Stop", "E-STOP", "Reset", "Marker"):
+        for label in ("Start", "Stop", "E-STOP", "Reset", "Marker", "Calibrate"):
             assert page.get_by_role("button", name=label, exact=True).count() >= 1
         page.wait_for_timeout(2000)
         shot = tmp_path / "console.png"
@@ -229,6 +229,35 @@ def test_the_record_toggle_and_the_recorder_state_show_in_the_page(
     bench.command("stop")
     page.get_by_text("waiting for start").first.wait_for(timeout=20_000)
     page.close()
+
+
+def test_the_calibrate_button_calibrates_the_idle_rig(bench: Bench, browser: Browser) -> None:
+    events = Collector()
+    subscriber = bench.session.declare_subscriber(bench.keys.events, events.add_json)
+    page = _open(browser, bench.url)
+    try:
+        bench.command("stop")
+        bench.command("reset")
+        wait_until(lambda: bench.state() == "idle")
+        page.get_by_role("button", name="Calibrate", exact=True).click()
+
+        def done() -> list[str]:
+            details = [str(e["detail"]) for e in events.snapshot() if e["kind"] == "calibration"]
+            return [d for d in details if d.startswith(("calibration done", "calibration failed"))]
+
+        wait_until(lambda: bool(done()), timeout_s=10.0)
+        assert done() == ["calibration done: kept in memory only"]
+        page.get_by_text("calibration done").first.wait_for(timeout=10_000)  # in the events
+        wait_until(lambda: _calibration(bench).startswith("taken "), timeout_s=5.0)
+    finally:
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
+        page.close()
+
+
+def _calibration(bench: Bench) -> str:
+    statuses = bench.status.snapshot()
+    drivers = statuses[-1]["drivers"] if statuses else {}
+    return str(drivers.get("calibration", "")) if isinstance(drivers, dict) else ""
 
 
 @dataclass
