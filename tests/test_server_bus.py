@@ -270,6 +270,8 @@ def test_status_reports_state_faults_params_timing_and_health(server: ServerClie
         )
         assert isinstance(timing["overruns"], int)
     assert status["drivers"]["kind"] == "simulated"  # type: ignore[index]
+    assert status["drivers"]["calibrated"] == "yes"  # type: ignore[index]
+    assert status["drivers"]["calibration"] == "as built (simulated)"  # type: ignore[index]
     assert status["server_version"]
 
 
