@@ -10,6 +10,16 @@ while the backend wants it enabled, the target torque per mille of the rated cur
 saturated at the drive's limit, and zero whenever a fault is latched. A calibration's
 offsets are applied here, as frames are decoded (`offset_rad`, `tare_N`,
 `bias_offset_rad_s`, set by the backend): the readings the server sees are calibrated.
+
+A stuck node (one that sends its last frame again and again) is fresh by its frames'
+times. The load cell and the IMU are noisy against their resolution (a few N at
+0.01 N; the gyroscope 0.02 rad/s at 1e-3 rad/s and the accelerometers 0.05 m/s^2 at
+5e-3 m/s^2, drivers/params): two equal frames in a row come about once in 500 (load
+cell) and once in 10^5 (IMU) frames, five in a row practically never. So a frame equal
+bit for bit to the one before is no new sample: the reading keeps its time, and a node
+stuck for `stale_after_s` goes stale like a silent one. The joint encoders and the
+drives cannot be judged so: a leg standing still gives the same counts frame after
+frame, and their frames carry no counter.
 Dataflow position: `read sensors` and `write commands`, on the CAN rig.
 """
 
@@ -214,10 +224,11 @@ class CanAngleSensor:
 class CanForceSensor:
     """The load cell's node on the sensor bus."""
 
-    __slots__ = ("_codec", "_reading", "tare_N")
+    __slots__ = ("_codec", "_last", "_reading", "tare_N")
 
     def __init__(self, codec: SensorCodec) -> None:
         self._codec = codec
+        self._last = b""
         self._reading = ForceReading(0.0, 0)
         self.tare_N = 0.0
         """The raw force with the cable slack."""
@@ -226,16 +237,20 @@ class CanForceSensor:
         return self._reading
 
     def on_frame(self, data: Data, now_ns: int) -> None:
+        if data == self._last:
+            return  # a repeat is no new sample (the module's docstring)
+        self._last = bytes(data)
         self._reading = ForceReading(self._codec.decode(data)[0] - self.tare_N, now_ns)
 
 
 class CanImu:
     """The shank IMU's node; its codec gives the fields in ImuSample's order."""
 
-    __slots__ = ("_codec", "_reading", "bias_offset_rad_s")
+    __slots__ = ("_codec", "_last", "_reading", "bias_offset_rad_s")
 
     def __init__(self, codec: SensorCodec) -> None:
         self._codec = codec
+        self._last = b""
         self._reading = ImuSample(0.0, 0.0, 0.0, 0)
         self.bias_offset_rad_s = 0.0
         """The gyroscope's raw reading with the shank still."""
@@ -244,6 +259,9 @@ class CanImu:
         return self._reading
 
     def on_frame(self, data: Data, now_ns: int) -> None:
+        if data == self._last:
+            return  # a repeat is no new sample (the module's docstring)
+        self._last = bytes(data)
         gyro, forward, along = self._codec.decode(data)
         self._reading = ImuSample(gyro - self.bias_offset_rad_s, forward, along, now_ns)
 
