@@ -326,6 +326,7 @@ class RigLoop:
 
     def tick(self, tick: Tick, lateness_s: float) -> TelemetrySample:
         """One tick: sync, read, check, compute, limit, write. Returns its sample."""
+        since_last_s = tick.t_s - self.t_s if tick.seq else None
         self.seq = tick.seq
         self.t_s = tick.t_s
         if self.applied != self.target:
@@ -334,7 +335,7 @@ class RigLoop:
         try:
             # read every device once, each reading with the time its device sampled it
             backend.sync(tick.t_s)
-            frame = sensors.read()
+            frame = sensors.read(since_last_s)
             # check that frame, the bus and this tick's timing: a fault latches before any
             # write
             age_s, device = sensors.oldest_sample(backend.now_ns())

@@ -61,7 +61,16 @@ class FilteredDerivative:
     (at 40 and 25 Hz light users at 1.6 m/s lost a third more prosthesis accuracy).
     """
 
-    __slots__ = ("_a1", "_a2", "_last", "_period_s", "acceleration", "velocity")
+    __slots__ = (
+        "_a1",
+        "_a2",
+        "_acceleration_w",
+        "_last",
+        "_period_s",
+        "_velocity_w",
+        "acceleration",
+        "velocity",
+    )
 
     def __init__(
         self,
@@ -70,8 +79,10 @@ class FilteredDerivative:
         acceleration_cutoff_Hz: float = 40.0,
     ) -> None:
         self._period_s = period_s
-        self._a1 = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff_Hz * period_s)
-        self._a2 = 1.0 - math.exp(-2.0 * math.pi * acceleration_cutoff_Hz * period_s)
+        self._velocity_w = 2.0 * math.pi * velocity_cutoff_Hz
+        self._acceleration_w = 2.0 * math.pi * acceleration_cutoff_Hz
+        self._a1 = 1.0 - math.exp(-self._velocity_w * period_s)
+        self._a2 = 1.0 - math.exp(-self._acceleration_w * period_s)
         self._last = 0.0
         self.velocity = 0.0
         self.acceleration = 0.0
@@ -81,14 +92,20 @@ class FilteredDerivative:
         self.velocity = 0.0
         self.acceleration = 0.0
 
-    def update(self, value: float) -> None:
-        raw = (value - self._last) / self._period_s
+    def update(self, value: float, dt_s: float | None = None) -> None:
+        """The next sample, `dt_s` after the last one (default: one period). After a
+        stall the loop's ticks are further apart than a period, and the world moved on
+        meanwhile: the step is divided by the time it took, not by the period."""
+        a1, a2, dt = self._a1, self._a2, self._period_s
+        if dt_s is not None and dt_s != dt:
+            dt = dt_s
+            a1 = 1.0 - math.exp(-self._velocity_w * dt)
+            a2 = 1.0 - math.exp(-self._acceleration_w * dt)
+        raw = (value - self._last) / dt
         self._last = value
         previous = self.velocity
-        self.velocity = previous + self._a1 * (raw - previous)
-        self.acceleration += self._a2 * (
-            (self.velocity - previous) / self._period_s - self.acceleration
-        )
+        self.velocity = previous + a1 * (raw - previous)
+        self.acceleration += a2 * ((self.velocity - previous) / dt - self.acceleration)
 
 
 class SensorReader:
@@ -126,9 +143,10 @@ class SensorReader:
         self.sample_times_ns = [0] * len(DEVICE_NAMES)
         """When each device (in DEVICE_NAMES order) sampled its reading of this tick."""
 
-    def read(self) -> SensorFrame:
-        """Every device once, into `frame` and `sample_times_ns`; a driver that does not
-        answer raises DriverNotAnsweringError out of here."""
+    def read(self, dt_s: float | None = None) -> SensorFrame:
+        """Every device once, into `frame` and `sample_times_ns`; `dt_s` since the last
+        read (default: one period). A driver that does not answer raises
+        DriverNotAnsweringError out of here."""
         d = self._devices
         f = self.frame
         times = self.sample_times_ns
@@ -161,11 +179,11 @@ class SensorReader:
         f.shank_angular_velocity_rad_s = imu.angular_velocity_rad_s
         f.cable_path_m = self._r_knee * f.knee_angle_rad - self._r_ankle * alpha
         ankle_motion = self._ankle_motion
-        ankle_motion.update(alpha)
+        ankle_motion.update(alpha, dt_s)
         f.ankle_velocity_rad_s = ankle_motion.velocity
         f.ankle_acceleration_rad_s2 = ankle_motion.acceleration
         cable_motion = self._cable_motion
-        cable_motion.update(f.cable_path_m)
+        cable_motion.update(f.cable_path_m, dt_s)
         f.cable_path_velocity_m_s = cable_motion.velocity
         f.cable_path_acceleration_m_s2 = cable_motion.acceleration
         return f

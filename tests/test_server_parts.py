@@ -162,3 +162,20 @@ def test_the_loop_process_holds_idle_cpus_at_zero_wake_up_latency() -> None:
     finally:
         child.communicate(b"\n", timeout=10)
     assert child.returncode == 0
+
+
+def test_the_derivative_filters_divide_a_stall_by_the_time_it_took() -> None:
+    from server.sensing import FilteredDerivative  # noqa: PLC0415
+
+    true_time, nominal = FilteredDerivative(0.001), FilteredDerivative(0.001)
+    angle_rad = 0.0
+    for _ in range(500):  # a ramp at 1 rad/s, sampled every tick
+        angle_rad += 0.001
+        true_time.update(angle_rad)
+        nominal.update(angle_rad)
+    angle_rad += 0.050  # the loop stalls 50 ms while the joint moves on
+    true_time.update(angle_rad, 0.050)
+    nominal.update(angle_rad)  # as if one period had passed
+    assert true_time.velocity == pytest.approx(1.0, rel=1e-6)
+    assert abs(true_time.acceleration) < 0.5
+    assert nominal.velocity > 10.0  # what the loop made of a stall before
