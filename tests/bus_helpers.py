@@ -17,7 +17,7 @@ from typing import IO
 import zenoh
 
 from contract.bus import RigKeys, zenoh_config
-from tests.process_helpers import wait_until
+from tests.process_helpers import WALKING_STALL_LIMIT, wait_until
 
 START_TIMEOUT_S = 60.0
 
@@ -85,9 +85,10 @@ class ServerClient:
 
 def server_argv(rig: str, port: int, *extra: str) -> list[str]:
     source = [] if "--config" in extra else ["--sim"]
+    stall = () if "--stall-limit" in extra else WALKING_STALL_LIMIT
     return [
         sys.executable, "-m", "biartic", "server", *source, "--rig", rig,
-        "--listen", f"tcp/127.0.0.1:{port}", *extra,
+        "--listen", f"tcp/127.0.0.1:{port}", *stall, *extra,
     ]  # fmt: skip
 
 

@@ -11,6 +11,11 @@ from collections.abc import Callable
 START_TIMEOUT_S = 90.0
 """A server designs its controllers and a console loads viser before either answers."""
 
+WALKING_STALL_LIMIT = ("--stall-limit", "1.0")
+"""For servers of tests that walk but are not about stalls. Under load this VM's
+hypervisor holds the loop for up to 100 ms now and then, past the 20 ms default that
+latches `overruns` while the rig runs; test_tick.py tests that limit itself."""
+
 
 def wait_until(predicate: Callable[[], object], timeout_s: float = 30.0, what: str = "") -> None:
     """Poll until `predicate()` is true; AssertionError naming `what` after `timeout_s`."""

@@ -23,6 +23,7 @@ import pytest
 import zenoh
 
 from contract.bus import zenoh_config
+from tests.process_helpers import WALKING_STALL_LIMIT
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = ROOT / "examples" / "bus_client.py"
@@ -62,7 +63,7 @@ def test_example_client_reads_sets_and_listens_to_the_real_server(tmp_path: Path
     rig = f"test-{uuid.uuid4().hex[:12]}"
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     env = os.environ | {"OPENBLAS_NUM_THREADS": "1"}
-    argv = [sys.executable, "-m", "biartic", "server", "--sim", "--rig", rig]
+    argv = [sys.executable, "-m", "biartic", "server", "--sim", "--rig", rig, *WALKING_STALL_LIMIT]
     argv += ["--listen", endpoint, "--no-realtime"]
     log_path = tmp_path / "server.log"
     with log_path.open("wb") as log:

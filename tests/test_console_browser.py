@@ -23,7 +23,13 @@ import zenoh
 
 from contract.bus import RigKeys, zenoh_config
 from tests.bus_helpers import Collector, free_port
-from tests.process_helpers import START_TIMEOUT_S, stop_process, wait_http, wait_until
+from tests.process_helpers import (
+    START_TIMEOUT_S,
+    WALKING_STALL_LIMIT,
+    stop_process,
+    wait_http,
+    wait_until,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -80,6 +86,7 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
     endpoint = f"tcp/127.0.0.1:{port}"
     argv = [
         sys.executable, "-m", "biartic", "up", "--rig", "browser", "--port", str(http_port),
+        *WALKING_STALL_LIMIT,
         "--endpoint", endpoint, "--record", "--out", str(sessions),
     ]  # fmt: skip
     process = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))

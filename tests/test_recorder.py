@@ -29,7 +29,7 @@ from contract.metrics import columns_from_samples, stride_metrics
 from recordings.format import CHANNELS, DESIGN_ATTACHMENT, SESSION_METADATA
 from recordings.session_reader import read_session
 from tests.bus_helpers import Collector, ServerClient, free_port, running_server
-from tests.process_helpers import stop_process, wait_until
+from tests.process_helpers import WALKING_STALL_LIMIT, stop_process, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -61,6 +61,7 @@ def test_up_record_writes_a_session_with_every_tick(tmp_path: Path) -> None:
     out = tmp_path / "sessions"
     argv = [
         sys.executable, "-m", "biartic", "up", "--headless", "--record", "--rig", rig,
+        *WALKING_STALL_LIMIT,
         "--endpoint", endpoint, "--out", str(out),
     ]  # fmt: skip
     up = subprocess.Popen(argv, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))

@@ -1,7 +1,8 @@
 """`biartic server`: the control server of one rig on the bus (server/app.py).
 
     biartic server [--sim | --config RIG.toml] [--rig NAME] [--listen ENDPOINT]...
-                   [--connect ENDPOINT]... [--deadman SECONDS] [--no-realtime]
+                   [--connect ENDPOINT]... [--deadman SECONDS] [--stall-limit SECONDS]
+                   [--no-realtime]
                    [--design-cache DIR]
 
 The default is the embedded one: the simulated rig, Zenoh in peer mode listening on
@@ -52,6 +53,13 @@ def register(subparsers: Subparsers) -> None:
         help="fault when every console's heartbeat has been gone this long",
     )
     parser.add_argument(
+        "--stall-limit",
+        type=finite_float,
+        metavar="SECONDS",
+        help="one wake-up this late while running latches overruns (default 0.02; "
+        "[safety] stall_limit_s)",
+    )
+    parser.add_argument(
         "--no-realtime",
         action="store_true",
         help="do not ask for SCHED_FIFO, a pinned CPU, locked memory",
@@ -76,6 +84,12 @@ def server_options(args: argparse.Namespace) -> ServerOptions:
             raise ValueError(f"--deadman {args.deadman:g} must be positive")
         spec = dataclasses.replace(
             spec, limits=dataclasses.replace(spec.limits, deadman_timeout_s=args.deadman)
+        )
+    if args.stall_limit is not None:
+        if args.stall_limit <= 0.0:
+            raise ValueError(f"--stall-limit {args.stall_limit:g} must be positive")
+        spec = dataclasses.replace(
+            spec, limits=dataclasses.replace(spec.limits, stall_limit_s=args.stall_limit)
         )
     if args.no_realtime:
         spec = dataclasses.replace(spec, realtime=False)

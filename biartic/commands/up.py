@@ -1,7 +1,8 @@
 """`biartic up`: everything a lab bench needs, as separate processes, stopped together.
 
-Starts the control server of the simulated rig on the embedded default (Zenoh peer on
-tcp/127.0.0.1:7447, no router), the operator console and, with `--record`, the
+Starts the control server of the simulated rig (or of the rig a `--config` file
+declares: its drivers, its name, its operator PIN) on the embedded default (Zenoh peer
+on tcp/127.0.0.1:7447, no router), the operator console and, with `--record`, the
 recorder; prints where to look; on Ctrl-C or SIGTERM stops each child with SIGTERM
 (the server brings the rig to zero current first) and waits for it. `--headless`
 leaves the console out. A child that exits on its own stops the others.
@@ -15,9 +16,10 @@ import signal
 import subprocess
 import sys
 import threading
+from pathlib import Path
 from types import FrameType
 
-from biartic.commands.arguments import Subparsers
+from biartic.commands.arguments import Subparsers, finite_float
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 
 _STOP_TIMEOUT_S = 5.0
@@ -28,7 +30,13 @@ def register(subparsers: Subparsers) -> None:
         "up", help="start the simulated rig's server (and console) and stop them on Ctrl-C"
     )
     parser.add_argument("--headless", action="store_true", help="no browser console")
-    parser.add_argument("--rig", default=DEFAULT_RIG, help=f"rig name (default {DEFAULT_RIG})")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="RIG.toml",
+        help="a rig config file (its drivers, name and PIN) instead of the simulated rig",
+    )
+    parser.add_argument("--rig", help=f"rig name (default: the config's, or {DEFAULT_RIG})")
     parser.add_argument("--port", type=int, default=8080, help="console port (default 8080)")
     parser.add_argument(
         "--endpoint",
@@ -44,19 +52,31 @@ def register(subparsers: Subparsers) -> None:
         metavar="DIR",
         help="the recorder's directory (default sessions/)",
     )
+    parser.add_argument(
+        "--stall-limit",
+        type=finite_float,
+        metavar="SECONDS",
+        help="passed to the server: one wake-up this late while running latches overruns",
+    )
     parser.set_defaults(run=run)
 
 
 def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     """(name, argv) of each process `up` starts."""
-    rig = check_rig_name(args.rig)
+    rig = rig_of(args)
     python = sys.executable
     if not 1 <= args.port <= 65535:
         raise ValueError(f"--port {args.port} is not a port number")
     bus = args.endpoint
-    plan = [("server", [python, "-m", "biartic", "server", "--sim", "--rig", rig, "--listen", bus])]
+    source = ["--config", str(args.config)] if args.config is not None else ["--sim"]
+    server = [python, "-m", "biartic", "server", *source, "--rig", rig, "--listen", bus]
+    if args.stall_limit is not None:
+        server += ["--stall-limit", repr(args.stall_limit)]
+    plan = [("server", server)]
     if not args.headless:
         console = [python, "-m", "biartic", "console", "--rig", rig, "--port", str(args.port)]
+        if args.config is not None:  # the operator PIN is the config's
+            console += ["--config", str(args.config)]
         plan.append(("console", [*console, "--connect", bus]))
     if args.record:
         recorder = [python, "-m", "biartic", "record", "--rig", rig, "--out", args.out]
@@ -64,10 +84,22 @@ def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     return plan
 
 
+def rig_of(args: argparse.Namespace) -> str:
+    """--rig, else the config file's rig name, else the default rig."""
+    if args.rig is not None:
+        return check_rig_name(args.rig)
+    if args.config is None:
+        return DEFAULT_RIG
+    from server.rig_config import load_rig_config  # noqa: PLC0415 (only with --config)
+
+    return load_rig_config(args.config).rig
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         plan = children(args)
-    except ValueError as error:
+        rig = rig_of(args)
+    except ValueError as error:  # RigConfigError too: it names the file and the field
         print(f"biartic up: error: {error}", file=sys.stderr)
         return 2
     stop = threading.Event()
@@ -77,14 +109,15 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     processes: list[tuple[str, subprocess.Popen[bytes]]] = []
+    source = f"from {args.config}" if args.config is not None else "simulated"
     try:
         for name, argv in plan:
             # own process group: a terminal's Ctrl-C reaches `up`, which stops each in order
             processes.append((name, subprocess.Popen(argv, start_new_session=True)))
         print(
-            f"biartic up: rig {args.rig!r} (simulated) on {args.endpoint}\n"
-            f"  telemetry  biartic/{args.rig}/telemetry   status  biartic/{args.rig}/status\n"
-            f"  commands   biartic/{args.rig}/command     params  biartic/{args.rig}/params\n"
+            f"biartic up: rig {rig!r} ({source}) on {args.endpoint}\n"
+            f"  telemetry  biartic/{rig}/telemetry   status  biartic/{rig}/status\n"
+            f"  commands   biartic/{rig}/command     params  biartic/{rig}/params\n"
             f"  console    {'off (--headless)' if args.headless else f'http://127.0.0.1:{args.port}'}\n"
             f"  recorder   {f'sessions to {args.out}/' if args.record else 'off (--record)'}\n"
             "  Ctrl-C stops everything.",
