@@ -69,7 +69,7 @@ def _still_run(seed: int = 1, ticks: int = TICKS) -> RawRun:
 def _with(run: RawRun, **columns: object) -> RawRun:
     values = {name: getattr(run, name) for name in RawRun.__dataclass_fields__}
     values.update(columns)
-    return RawRun(**values)  # type: ignore[arg-type]
+    return RawRun(**values)
 
 
 # the math ---------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ from contract.messages import Event
 from contract.states import RigState
 from drivers.calibration_file import CalibrationFile
 from drivers.can.backend import CanBackend
+from drivers.can.devices import CanImu
 from server.clock import Tick
 from server.rig_loop import NOT_CALIBRATED, RigLoop, RigSpec
 from tests.can_wire import EmulatedCanRig, register_wire, wire_config
@@ -96,7 +97,9 @@ def test_an_uncalibrated_rig_refuses_start_until_calibrated(
         loop.run(200)
         gyro = loop.backend.devices.shank_imu.read().angular_velocity_rad_s
         assert abs(gyro) < 0.1
-        assert loop.backend.devices.shank_imu.bias_offset_rad_s == kept.offsets.gyro_bias_rad_s
+        imu = loop.backend.devices.shank_imu
+        assert isinstance(imu, CanImu)
+        assert imu.bias_offset_rad_s == kept.offsets.gyro_bias_rad_s
         rig.world.hold_reference_pose(False)
         assert loop.loop.command("start", "test").ok
         loop.run(200)
@@ -121,6 +124,7 @@ def test_a_restart_reads_the_calibration_back(rig: EmulatedCanRig, tmp_path: Pat
         assert calibrated is True
         assert summary == f"taken {taken.taken_at} ({tmp_path / 'RIG.calibration.toml'})"
         imu = second.backend.devices.shank_imu
+        assert isinstance(imu, CanImu)
         assert imu.bias_offset_rad_s == taken.offsets.gyro_bias_rad_s
         second.run(50)
         assert second.loop.command("start", "test").ok
