@@ -247,6 +247,8 @@ class RigSession:
     telemetry: Collector
     events: Collector
     status: Collector
+    port: int
+    """The server's Zenoh port on loopback."""
 
     def command(self, name: str, **fields: object) -> dict[str, object]:
         return self.client.command(name, **fields)
@@ -307,7 +309,7 @@ def running_rig_server(files: RigFiles, stderr: Path) -> Iterator[RigSession]:
             assert process.poll() is None, f"the server exited with {process.returncode}"
             assert time.monotonic() < deadline, "the server did not come up"
         wait_until(lambda: len(telemetry.snapshot()) > 0, TIMEOUT_S, "telemetry")
-        yield RigSession(client, stderr, telemetry, events, status)
+        yield RigSession(client, stderr, telemetry, events, status, port)
     finally:
         for subscriber in subscribers:
             subscriber.undeclare()  # type: ignore[no-untyped-call]
