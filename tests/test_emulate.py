@@ -122,8 +122,10 @@ class Emulator:
 
 
 def _start(config: Path, drives: str, sensors: str, *options: str) -> Emulator:
+    """The emulator with its wearer walking from the first SYNC, at zero current."""
+    argv = [sys.executable, "-m", "biartic", "emulate", "--config", str(config), *options]
     process = subprocess.Popen(
-        [sys.executable, "-m", "biartic", "emulate", "--config", str(config), *options],
+        [*argv, "--walk-at-once"],
         stderr=subprocess.PIPE,
     )
     emulator = Emulator(process, drives, sensors)
@@ -420,7 +422,7 @@ def test_the_fault_format_round_trips() -> None:
 # the emulated rig without a process: SYNC pacing ----------------------------------------
 
 
-def _rig(sent: list[tuple[str, can.Message]]) -> EmulatedRig:
+def _rig(sent: list[tuple[str, can.Message]], stand: bool = False) -> EmulatedRig:
     import tomllib  # noqa: PLC0415
 
     table = tomllib.loads(EXAMPLE.read_text(encoding="utf-8"))["can"]
@@ -431,6 +433,7 @@ def _rig(sent: list[tuple[str, can.Message]]) -> EmulatedRig:
         SimSettings(seed=3),
         normative_curves(1.0),
         lambda channel, msg: sent.append((channel, msg)),
+        stand_until_driven=stand,
     )
     rig.power_on("drives", 0)
     return rig
@@ -464,3 +467,46 @@ def test_sensor_frames_do_not_depend_on_which_channel_syncs_first() -> None:
         runs.append([bytes(m.data) for channel, m in sent if channel == "sensors"])
     assert runs[0] == runs[1]
     assert len(runs[0]) == 80
+
+
+def test_by_default_the_wearer_stands_for_calibration_until_a_drive_carries_current() -> None:
+    rig = _rig([], stand=True)
+
+    def cycles(count: int) -> list[float]:
+        knee = []
+        for _ in range(count):
+            for channel in ("drives", "sensors"):
+                rig.on_frame(channel, _frame(SYNC), 0)
+            rig.advance_due()
+            knee.append(rig.world.wearer.knee_angle_rad)
+        return knee
+
+    standing = cycles(500)
+    assert _standing(rig)
+    assert standing == [0.0] * 500  # knee extended, shank still: the reference pose
+    assert rig.world.wearer.shank_velocity_rad_s == 0.0
+    assert rig.world.plant.bowden_force_N == 0.0  # the cable slack
+    # the server's start: the ankle drive enabled in CST with a small target torque
+    sdo = 0x600 + rig.config.drives["ankle_drive"].node_id
+    requests = [
+        (0x000, bytes([0x01, 0x00])),  # NMT start, every node
+        (sdo, bytes([0x2F, 0x60, 0x60, 0x00, 10, 0, 0, 0])),  # 0x6060 = 10, CST
+        *(
+            (sdo, bytes([0x2B, 0x40, 0x60, 0x00, word, 0, 0, 0]))  # 0x6040, the 402 walk
+            for word in (0x06, 0x07, 0x0F)
+        ),
+        (sdo, bytes([0x2B, 0x71, 0x60, 0x00, 100, 0, 0, 0])),  # 0x6071 = 100 per mille
+    ]
+    for cob_id, data in requests:
+        rig.on_frame(
+            "drives", can.Message(arbitration_id=cob_id, data=data, is_extended_id=False), 0
+        )
+    walking = cycles(500)
+    assert rig.world.ankle_drive.commanded_current_A != 0.0
+    assert not _standing(rig)
+    assert max(walking) - min(walking) > 0.1  # the knee bends: the wearer walks on
+
+
+def _standing(rig: EmulatedRig) -> bool:
+    """Read through a call, so a type checker does not narrow it across cycles."""
+    return rig.standing

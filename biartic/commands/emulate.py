@@ -15,6 +15,7 @@ naming it. Dataflow position: entry point around the emulated rig.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import tomllib
@@ -76,6 +77,19 @@ def register(subparsers: Subparsers) -> None:
         help="the drive answers every SDO write of this object with an abort, e.g. "
         "ankle_drive:0x6060:0 (a drill of a refused bring-up step; repeatable)",
     )
+    add(
+        "--no-realtime",
+        action="store_true",
+        help="do not ask for SCHED_FIFO off the loop's CPU (the emulated nodes then answer "
+        "late on a busy machine, and the server finds them stale)",
+    )
+    add(
+        "--walk-at-once",
+        action="store_true",
+        help="the wearer walks from the first SYNC; by default it stands in the reference "
+        "pose of a calibration until a drive first carries a current, so the rig can be "
+        "calibrated and the walk begins with start",
+    )
     parser.set_defaults(run=run)
 
 
@@ -102,6 +116,31 @@ def _fault_argument(text: str) -> ScheduledFault:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+EMULATOR_PRIORITY = 70
+"""SCHED_FIFO priority of the emulator and its hubs' process (which inherits it): below
+the server's loop (80), above everything else the machine runs."""
+
+
+def act_as_hardware() -> str:
+    """Real-time priority, off the CPU the server's loop pins itself to (the last); the
+    warning when that is refused, else "".
+
+    The emulated drives and sensor nodes stand for hardware, which answers a SYNC within
+    a few hundred microseconds whatever the lab PC is doing. At normal priority, on a
+    2-CPU machine with other work, the hub and the emulator were seen to sit for 3-17 ms
+    before relaying or answering a SYNC, and the server rightly found its readings stale.
+    On the loop's CPU, real-time, they would add to the loop's real-time load, and the
+    kernel's throttling (95 % of each second per CPU) then stops the loop for 50 ms."""
+    cpus = sorted(os.sched_getaffinity(0))
+    try:
+        if len(cpus) > 1:
+            os.sched_setaffinity(0, cpus[:-1])
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(EMULATOR_PRIORITY))
+    except OSError as error:
+        return f"real-time set-up refused ({error.strerror}): nodes may answer late"
+    return ""
+
+
 def run(args: argparse.Namespace) -> int:
     from drivers.can.emulator.runner import Emulator, EmulatorSettings  # noqa: PLC0415
     from server.normative import normative_curves  # noqa: PLC0415
@@ -123,7 +162,12 @@ def run(args: argparse.Namespace) -> int:
         faults=tuple(args.fault),
         log_path=args.log,
         refusals=tuple(args.refuse),
+        stand_until_driven=not args.walk_at_once,
     )
+    if not args.no_realtime:
+        warning = act_as_hardware()
+        if warning:
+            print(f"biartic emulate: warning: {warning}", file=sys.stderr, flush=True)
     stops: list[int] = []
 
     def stop(signum: int, _frame: FrameType | None) -> None:

@@ -68,14 +68,23 @@ class EmulatedRig:
         gait: WearerGait,
         send: ChannelSend,
         on_bus_off: Callable[[str, str], None] | None = None,
+        stand_until_driven: bool = False,
     ) -> None:
-        """`on_bus_off(node, channel)` is called when a node goes bus-off."""
+        """`on_bus_off(node, channel)` is called when a node goes bus-off.
+        `stand_until_driven`: the wearer stands in the reference pose of a calibration
+        (knee extended, shank still, foot neutral and unloaded, cable slack) until a
+        drive first carries a current, then walks on, as a person on the rig would:
+        the operator can calibrate, and the walk begins with the start."""
         self.config = config
         self._send = send
         self._on_bus_off = on_bus_off
         self._backend = SimulatedBackend(sim, gait)
         self._backend.open()
         self.world: SimulatedRig = self._backend.rig
+        self.standing = stand_until_driven
+        """The wearer stands in the reference pose, waiting for the first current."""
+        if stand_until_driven:
+            self.world.hold_reference_pose(True)
         self.steps = 0
         """Periods the world has run."""
         self._syncs = dict.fromkeys(config.channels, 0)
@@ -122,8 +131,14 @@ class EmulatedRig:
         """Run the periods whose SYNC every drive channel has seen; how many ran."""
         due = min(self._syncs[c] for c in self._drive_channels) - self.steps
         period_s = self._backend.config.period_s
+        world = self.world
         for _ in range(due):
-            self.world.advance(period_s)
+            if self.standing and (
+                world.ankle_drive.commanded_current_A or world.bowden_drive.commanded_current_A
+            ):
+                self.standing = False
+                world.hold_reference_pose(False)
+            world.advance(period_s)
             self.steps += 1
             self._history[self.steps] = self._sample()
             self._history.pop(self.steps - _HISTORY_STEPS, None)

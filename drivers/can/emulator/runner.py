@@ -61,6 +61,9 @@ class EmulatorSettings:
     log_path: Path | None = None
     refusals: tuple[tuple[str, int, int], ...] = ()
     """(drive, index, sub-index) of each object whose SDO writes the drive refuses."""
+    stand_until_driven: bool = True
+    """The wearer stands in the reference pose until a drive first carries a current
+    (EmulatedRig); False: it walks from the first SYNC."""
 
 
 @dataclass(slots=True)
@@ -203,7 +206,15 @@ class Emulator:
             if self.settings.log_path is not None:
                 self._log = FrameLog(self.settings.log_path)
             s = self.settings
-            self._rig = EmulatedRig(s.config, s.codecs, s.sim, s.gait, self._send, self._bus_off)
+            self._rig = EmulatedRig(
+                s.config,
+                s.codecs,
+                s.sim,
+                s.gait,
+                self._send,
+                self._bus_off,
+                stand_until_driven=s.stand_until_driven,
+            )
             for drive, index, subindex in s.refusals:
                 self._rig.drives[drive].refuse_writes(index, subindex)
         except BaseException:
