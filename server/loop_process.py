@@ -30,6 +30,9 @@ from server.realtime import DeadlineClock, RealtimeSetup, configure_realtime
 from server.rig_loop import ParamChange, RigLoop, RigSpec
 from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
 
+LOOP_SWITCH_INTERVAL_S = 0.0005
+"""The loop process's GIL switch interval (sys.setswitchinterval)."""
+
 
 def run_loop_process(
     spec: RigSpec, ring_name: str, inbox: Connection, outbox: Connection, notify: Connection
@@ -45,6 +48,10 @@ def run_loop_process(
     )
     for warning in setup.warnings:
         print(f"biartic server: warning: {warning}", file=sys.stderr, flush=True)
+    # A thread of this process (the calibration file's writer) holding the GIL when the
+    # loop wakes keeps it waiting up to the switch interval: 5 ms by default, a stale
+    # reading by the next tick; 0.5 ms keeps that inside a period.
+    sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)
     ring = TelemetryRing(name=ring_name)
     notify_fd = notify.fileno()  # raw bytes on the pipe: a full pipe must never block a tick
     os.set_blocking(notify_fd, False)

@@ -186,7 +186,9 @@ class RigLoop:
         self._stop_step = spec.period_s / spec.stop_ramp_s
         self.driver_health = "ok"
         self.oldest_sample_age_s = 0.0
-        """Age of this tick's oldest reading, for the status."""
+        """Age of this tick's oldest reading, for the status and the start."""
+        self.oldest_sample_device = ""
+        """The device it came from."""
         self.calibrator = Calibrator(
             backend,
             spec.calibration,
@@ -221,6 +223,13 @@ class RigLoop:
             return CommandResult(False, f"start refused in state {state}{why}")
         if self.calibrator.running:
             return CommandResult(False, "start refused: a calibration is running")
+        stale_after_s = self.spec.limits.stale_after_s
+        if not self.oldest_sample_age_s <= stale_after_s:
+            return CommandResult(
+                False,
+                f"start refused: {self.oldest_sample_device}'s newest sample is "
+                f"{self.oldest_sample_age_s * 1e3:.1f} ms old (limit {stale_after_s * 1e3:.1f} ms)",
+            )
         calibration = self.backend.calibration
         if calibration is not None and not calibration.calibrated:
             return CommandResult(False, NOT_CALIBRATED)
@@ -340,9 +349,13 @@ class RigLoop:
             # write
             age_s, device = sensors.oldest_sample(backend.now_ns())
             self.oldest_sample_age_s = age_s
+            self.oldest_sample_device = device
             moving = self.state is RigState.RUNNING or self.state is RigState.STOPPING
-            # overruns matter while currents flow; idle, a late tick harms nothing
-            code = gate.check(frame, lateness_s if moving else 0.0, age_s, device)
+            # overruns and stale readings matter while currents flow; idle, a late tick or
+            # a late frame harms nothing, and start is refused while a device is stale
+            code = gate.check(
+                frame, lateness_s if moving else 0.0, age_s if moving else 0.0, device
+            )
             detail = gate.fault_detail
             reported = backend.check()
             if reported is not None and code is None:

@@ -263,7 +263,12 @@ def test_calibrate_is_refused_unless_idle() -> None:
 
 @pytest.mark.parametrize(
     ("fault", "why"),
-    [("stale_force", "stale_sensor: bowden_force_sensor"), ("nan_ankle_angle", "non_finite")],
+    [
+        # idle, a stale reading latches no fault (zero current): the run itself refuses
+        ("stale_force", "calibration failed: the readings were stale: one was "),
+        # a non-finite reading is a fault in every state: the rig leaves idle
+        ("nan_ankle_angle", "calibration failed: the rig left idle: fault (non_finite"),
+    ],
 )
 def test_stale_or_non_finite_readings_end_the_calibration_saying_why(fault: str, why: str) -> None:
     rig = Rig()
@@ -271,10 +276,9 @@ def test_stale_or_non_finite_readings_end_the_calibration_saying_why(fault: str,
     assert rig.loop.command("calibrate", "test").ok
     rig.run(100)
     rig.loop.inject(fault)
-    rig.run(200)
+    rig.run(500)
     last = rig.calibration_events()[-1]
-    assert last.startswith("calibration failed: the rig left idle: fault (")
-    assert why in last
+    assert last.startswith(why), last
     assert last.endswith("the calibration before it stays")
     assert rig.sim.calibration.calibration.taken_at == "as built"
 

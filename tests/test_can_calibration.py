@@ -23,6 +23,7 @@ from drivers.can.devices import CanImu
 from server.clock import Tick
 from server.rig_loop import NOT_CALIBRATED, RigLoop, RigSpec
 from tests.can_wire import EmulatedCanRig, register_wire, wire_config
+from tests.process_helpers import wait_until
 
 PERIOD_S = 0.001
 RIG = "emulated"
@@ -87,6 +88,8 @@ def test_an_uncalibrated_rig_refuses_start_until_calibrated(
         events = loop.calibrate(rig)
         path = tmp_path / "RIG.calibration.toml"
         assert events[-1] == f"calibration done: kept in {path}", events
+        # the file is written by a thread of its own, off the tick: the status says when
+        wait_until(lambda: loop.loop.calibrator.status()[1].endswith(f"({path})"))
         kept = CalibrationFile(path, RIG).load()
         assert kept is not None
         assert kept == loop.backend.calibration.calibration
@@ -152,7 +155,8 @@ def test_a_corrupt_or_foreign_file_leaves_the_rig_uncalibrated_naming_it(
         assert summary.endswith("(ignored: calibrate to replace it)")
         loop.run(20)
         assert loop.loop.command("start", "test").error == NOT_CALIBRATED
-        loop.calibrate(rig)  # a new calibration replaces the file
+        loop.calibrate(rig)  # a new calibration replaces the file, off the tick
+        wait_until(lambda: loop.loop.calibrator.status()[1].endswith(f"({path})"))
         assert CalibrationFile(path, RIG).load() == loop.backend.calibration.calibration
     finally:
         loop.loop.close()

@@ -314,11 +314,29 @@ def _state(walk: Walk) -> RigState:
 
 def test_stale_sensor_names_the_device_that_went_stale() -> None:
     walk = Walk(RecordingBackend())
+    walk.loop.command("start", "test")
     walk.run(100)
     walk.loop.inject("stale_force")
     walk.run(10)
     assert walk.loop.faults[0].startswith("stale_sensor: bowden_force_sensor: newest sample is")
     assert walk.loop.oldest_sample_age_s > SafetyLimits().stale_after_s
+
+
+def test_idle_a_stale_device_latches_nothing_but_start_is_refused_naming_it() -> None:
+    walk = Walk(RecordingBackend())
+    walk.run(100)
+    walk.loop.inject("stale_force")
+    walk.run(10)  # zero current: a late frame harms nothing, like a late tick
+    assert _state(walk) is RigState.IDLE
+    refused = walk.loop.command("start", "test")
+    assert not refused.ok
+    assert refused.error.startswith("start refused: bowden_force_sensor's newest sample is")
+    walk.loop.inject("none")  # the load cell sends again
+    walk.run(2)
+    assert walk.loop.command("start", "test").ok
+    walk.loop.inject("stale_force")
+    walk.run(10)
+    assert _state(walk) is RigState.FAULT  # while currents flow, it latches
 
 
 def _touchdown_errors_s(walk: Walk, samples: list[TelemetrySample]) -> list[tuple[float, float]]:

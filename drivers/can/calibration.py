@@ -11,6 +11,8 @@ Dataflow position: start-up, and the end of a calibration (between ticks, while 
 
 from __future__ import annotations
 
+import threading
+
 from drivers.calibration_file import CalibrationFile, CalibrationFileError
 from drivers.can.devices import CanAngleSensor, CanDrive, CanForceSensor, CanImu
 from drivers.interfaces import Calibration, CalibrationOffsets
@@ -68,14 +70,30 @@ class CanCalibration:
         return self._summary
 
     def apply(self, calibration: Calibration) -> str:
+        """The offsets from this tick on; the file written by a thread of its own.
+
+        `apply` runs in the loop's tick, and an atomic write (temporary file, fsync,
+        rename, fsync of the directory) takes milliseconds: in the tick, the next tick's
+        readings came late and an idle rig latched stale_sensor. The thread's syscalls
+        release the GIL, so the loop's ticks do not wait for the disk; the summary (the
+        status) says when the file is written, or why it could not be."""
         self._set(calibration)
         if self.file is None:
             self._summary = f"taken {calibration.taken_at} (in memory: no config file)"
             return ""
-        self._summary = f"taken {calibration.taken_at} (not saved)"
-        self.file.save(calibration)
-        self._summary = f"taken {calibration.taken_at} ({self.file.path})"
+        self._summary = f"taken {calibration.taken_at} (being saved to {self.file.path})"
+        threading.Thread(
+            target=self._save, args=(self.file, calibration), name="calibration-file", daemon=True
+        ).start()
         return str(self.file.path)
+
+    def _save(self, file: CalibrationFile, calibration: Calibration) -> None:
+        try:
+            file.save(calibration)
+        except OSError as error:
+            self._summary = f"taken {calibration.taken_at} (not saved: {error})"
+            return
+        self._summary = f"taken {calibration.taken_at} ({file.path})"
 
     def _set(self, calibration: Calibration) -> None:
         if self._devices is None:
