@@ -14,16 +14,13 @@ import contextlib
 import itertools
 import json
 import os
-import queue
-import re
 import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
@@ -31,6 +28,7 @@ import zenoh
 
 from contract.bus import RigKeys, zenoh_config
 from tests.bus_helpers import START_TIMEOUT_S, Collector, ServerClient, free_port, server_argv
+from tests.child_stderr import StderrLines
 from tests.process_helpers import stop_process, wait_until
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -124,33 +122,11 @@ def rig_files(
 # the emulator --------------------------------------------------------------------------
 
 
-@dataclass
-class EmulatorProcess:
-    process: subprocess.Popen[bytes]
-    lines: queue.Queue[str] = field(default_factory=queue.Queue)
-    seen: list[str] = field(default_factory=list)
-    pump: threading.Thread | None = None
+class EmulatorProcess(StderrLines):
+    """`biartic emulate` running, with its stderr lines."""
 
-    def refresh(self) -> list[str]:
-        """Every stderr line so far, without waiting."""
-        while True:
-            try:
-                self.seen.append(self.lines.get_nowait())
-            except queue.Empty:
-                return self.seen
-
-    def wait_line(self, pattern: str, timeout_s: float = TIMEOUT_S) -> re.Match[str]:
-        """The first stderr line (from the start) that matches `pattern`."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            for line in self.refresh():
-                if match := re.search(pattern, line):
-                    return match
-            ended = self.pump is not None and not self.pump.is_alive() and self.lines.empty()
-            assert not ended, f"the emulator ended without a line like {pattern!r}: {self.seen}"
-            assert time.monotonic() < deadline, f"no line like {pattern!r}: {self.seen}"
-            with contextlib.suppress(queue.Empty):
-                self.seen.append(self.lines.get(timeout=0.05))
+    def __init__(self, process: subprocess.Popen[bytes]) -> None:
+        super().__init__(process, TIMEOUT_S)
 
     def stop(self) -> int:
         """SIGTERM, which closes its log whole; its exit status."""
@@ -161,8 +137,7 @@ class EmulatorProcess:
         except subprocess.TimeoutExpired:
             self.process.kill()
             status = self.process.wait()
-        if self.pump is not None:
-            self.pump.join(TIMEOUT_S)
+        self.pump.join(TIMEOUT_S)
         self.refresh()
         return status
 
@@ -182,46 +157,13 @@ def running_emulator(
         argv += ["--fault", fault]
     for refusal in refuse:
         argv += ["--refuse", refusal]
-    process = subprocess.Popen(_as_hardware(argv), stderr=subprocess.PIPE)
-    emulator = EmulatorProcess(process)
-
-    def pump() -> None:
-        assert process.stderr is not None
-        with process.stderr:
-            for raw in process.stderr:
-                emulator.lines.put(raw.decode(errors="replace").rstrip("\n"))
-
-    emulator.pump = threading.Thread(target=pump, daemon=True)
-    emulator.pump.start()
+    # the emulator takes real-time priority off the loop's CPU itself (biartic emulate)
+    emulator = EmulatorProcess(subprocess.Popen(argv, stderr=subprocess.PIPE))
     try:
         emulator.wait_line("ready")
         yield emulator
     finally:
         emulator.stop()
-
-
-EMULATOR_PRIORITY = 70
-"""SCHED_FIFO priority of the emulator and its hubs' process (which inherits it): below
-the server's loop (80), above everything else this machine runs."""
-
-
-def _as_hardware(argv: list[str]) -> list[str]:
-    """`argv` at real-time priority, off the CPU the server's loop pins itself to (the
-    last), where `chrt` and `taskset` may do so; as it is otherwise.
-
-    The emulated drives and sensor nodes stand for hardware, which answers a SYNC within
-    a few hundred microseconds whatever the lab PC is doing. At normal priority (even
-    at niceness -20), on a 2-CPU machine loaded by other work, the hub and the emulator
-    were seen to sit for 3-17 ms before relaying or answering a SYNC: the server then
-    rightly found its readings stale, which is not what these tests are about. On the
-    loop's CPU, real-time, they added to the loop's real-time load, and the kernel's
-    throttling (95 % of each second per CPU) stopped the loop for 50 ms at a time."""
-    cpus = sorted(os.sched_getaffinity(0))
-    chrt, taskset = shutil.which("chrt"), shutil.which("taskset")
-    if len(cpus) < 2 or chrt is None or taskset is None or os.geteuid() != 0:
-        return argv
-    others = ",".join(str(cpu) for cpu in cpus[:-1])
-    return [taskset, "-c", others, chrt, "-f", str(EMULATOR_PRIORITY), *argv]
 
 
 def read_log(files: RigFiles) -> list[can.Message]:

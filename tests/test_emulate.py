@@ -9,20 +9,15 @@ Frames are awaited with deadlines, never with sleeps; nothing here asserts a dur
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import json
 import os
-import queue
-import re
 import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -39,6 +34,7 @@ from drivers.can.emulator.node_faults import NodeFault
 from drivers.can.emulator.rig import EmulatedRig
 from drivers.can.sensor_codecs import load_sensor_codecs
 from server.normative import normative_curves
+from tests.child_stderr import StderrLines
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "rig-emulated.toml"
@@ -75,43 +71,20 @@ def _rig_config(tmp_path: Path, mutate: dict[str, str] | None = None) -> tuple[P
     return config, drives, sensors
 
 
-@dataclass
-class Emulator:
-    process: subprocess.Popen[bytes]
-    drives: str
-    sensors: str
-    lines: queue.Queue[str] = field(default_factory=queue.Queue)
-    seen: list[str] = field(default_factory=list)
-    pump: threading.Thread | None = None
+class Emulator(StderrLines):
+    """`biartic emulate` running, with its stderr lines and its two channels' names."""
+
+    def __init__(self, process: subprocess.Popen[bytes], drives: str, sensors: str) -> None:
+        super().__init__(process, TIMEOUT_S)
+        self.drives = drives
+        self.sensors = sensors
 
     def end(self) -> None:
         """Kill it if it still runs; its stderr read to the end and closed."""
         if self.process.poll() is None:
             self.process.kill()
             self.process.wait()
-        if self.pump is not None:
-            self.pump.join(TIMEOUT_S)
-
-    def refresh(self) -> list[str]:
-        """Every stderr line so far, without waiting."""
-        while True:
-            try:
-                self.seen.append(self.lines.get_nowait())
-            except queue.Empty:
-                return self.seen
-
-    def wait_line(self, pattern: str) -> re.Match[str]:
-        """The first stderr line (from the start) that matches `pattern`."""
-        deadline = time.monotonic() + TIMEOUT_S
-        while True:
-            for line in self.refresh():
-                if match := re.search(pattern, line):
-                    return match
-            ended = self.pump is not None and not self.pump.is_alive() and self.lines.empty()
-            assert not ended, f"it ended without a line like {pattern!r}: {self.seen}"
-            assert time.monotonic() < deadline, f"no line like {pattern!r}: {self.seen}"
-            with contextlib.suppress(queue.Empty):
-                self.seen.append(self.lines.get(timeout=0.05))
+        self.pump.join(TIMEOUT_S)
 
     def stop(self) -> int:
         self.process.send_signal(signal.SIGTERM)
@@ -129,15 +102,6 @@ def _start(config: Path, drives: str, sensors: str, *options: str) -> Emulator:
         stderr=subprocess.PIPE,
     )
     emulator = Emulator(process, drives, sensors)
-
-    def pump() -> None:
-        assert process.stderr is not None
-        with process.stderr:
-            for raw in process.stderr:
-                emulator.lines.put(raw.decode(errors="replace").rstrip("\n"))
-
-    emulator.pump = threading.Thread(target=pump, daemon=True)
-    emulator.pump.start()
     emulator.wait_line("ready")
     return emulator
 
