@@ -45,7 +45,7 @@ from tests.can_rig_processes import (
 )
 from tests.process_helpers import wait_until
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.rig_timing]
 
 FAULT_AT_S = 4.0
 """After the first SYNC (the server's bring-up): its start-up, calibrate, start and the

@@ -35,7 +35,7 @@ from tests.can_rig_processes import (
 )
 from tests.process_helpers import stop_process, wait_until
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.rig_timing]
 
 WALK_S = 25.0
 CONDITION = {"speed": 1.0, "kappa": 0.3, "stiffness": 4.0, "mass": 85.0, "seed": 1}
