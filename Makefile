@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 UV_VERSION := 0.13.14
 STAMP := $(VENV)/.installed
 
-.PHONY: run test check lint typecheck unit bench design clean
+.PHONY: run test test-rig check lint typecheck unit bench design clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,13 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest
+	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -m "not rig_timing"
+
+# The emulated CAN rig across processes (tests marked rig_timing): faults latched within
+# milliseconds, a walk tracked within 1.2x. On a shared 2-CPU VM a healthy node's frames
+# now and then come too late and these fail for the machine, so `make test` leaves them.
+test-rig: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -m rig_timing
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
