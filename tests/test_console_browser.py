@@ -390,8 +390,7 @@ def test_a_hand_made_websocket_client_cannot_control_without_the_pin(
         forged.send_value(forged.labels["Unlock controls"], True)
         wait_until(lambda: forged.read(0.5) and "Allocation κ" in forged.labels)
         forged.send_value(forged.labels["Allocation κ"], 0.91)
-        # keep reading: a client that stops reading backs the console's sends to it up
-        wait_until(lambda: forged.read(0.2) and bench.param("kappa") == 0.91)
+        wait_until(lambda: bench.param("kappa") == 0.91)
     finally:
         forged.close()
         operator.close()
