@@ -26,7 +26,7 @@ from drivers.can.emulator.drive_objects import DriveObjects
 from drivers.can.emulator.drive_states import CW_FAULT_RESET, DriveState, next_state
 from drivers.can.emulator.node_faults import NodeFault
 from drivers.can.emulator.object_dictionary import SdoAbortCode, SdoAbortError
-from drivers.can.emulator.pdo_channels import PdoChannel
+from drivers.can.emulator.pdo_channels import PdoLayout
 from drivers.can.emulator.sdo_server import SdoServer
 from drivers.interfaces import MotorDriveState
 
@@ -107,6 +107,16 @@ class EmulatedDrive:
         self._counts_per_rad = config.encoder_counts_per_rev / (2.0 * math.pi)
         self.objects = DriveObjects(self, config, current_limit_A, torque_constant_Nm_per_A)
         self.od = self.objects.od
+        od = self.od
+        # the objects read on every frame, looked up once (an NMT reset changes their
+        # values, never the entries)
+        self._mode = od.entry(0x6060, 0)
+        self._target_torque = od.entry(0x6071, 0)
+        self._torque_offset = od.entry(0x60B2, 0)
+        self._rated_current = od.entry(0x3001, 1)
+        self._max_current = od.entry(0x3001, 2)
+        self._heartbeat_period = od.entry(0x1017, 0)
+        self._heartbeat_consumer = od.entry(0x1016, 1)
         self._sdo = SdoServer(self.od, self._sdo_respond)
         self._pending: dict[int, bytes] = {}
         """Synchronous RPDO data by PDO number, applied at the next SYNC."""
@@ -154,7 +164,7 @@ class EmulatedDrive:
         if not self._powered or self.fault is NodeFault.BUS_OFF:
             return None
         seen = self._master_seen_ns
-        timeout_ns = (self.od.value(0x1016, 1) & 0xFFFF) * 1_000_000
+        timeout_ns = (self._heartbeat_consumer.read() & 0xFFFF) * 1_000_000
         return seen + timeout_ns + 1 if seen is not None and timeout_ns else None
 
     def inject(self, fault: NodeFault, emcy_code: int = EmcyCode.OVER_CURRENT) -> None:
@@ -213,7 +223,7 @@ class EmulatedDrive:
         """0x1016 or 0x1017 changed: the producer restarts one period from now, the
         consumer at the master's next heartbeat."""
         self._master_seen_ns = None
-        period_ns = self.od.value(0x1017) * 1_000_000
+        period_ns = self._heartbeat_period.read() * 1_000_000
         self._next_heartbeat_ns = self._now_ns + period_ns if period_ns else None
 
     # NMT ------------------------------------------------------------------------------
@@ -270,34 +280,36 @@ class EmulatedDrive:
         if self.nmt is not NmtState.OPERATIONAL:
             return
         for pdo in self.objects.tpdos:  # sampled as of this SYNC, before any new command
-            if pdo.valid and pdo.due():
-                data = pdo.pack()
+            tpdo = pdo.layout()
+            if tpdo.valid and pdo.due(tpdo.trans_type):
+                data = tpdo.pack()
                 if self.fault is NodeFault.STUCK:
                     data = self._last_tpdo.setdefault(pdo.number, data)
                 self._last_tpdo[pdo.number] = data
-                self._send(pdo.cob_id, data)
+                self._send(tpdo.cob_id, data)
         for pdo in self.objects.rpdos:
             if pdo.number in self._pending:
                 data = self._pending.pop(pdo.number)
-                if pdo.valid:
-                    self._apply_rpdo(pdo, data)
+                rpdo = pdo.layout()
+                if rpdo.valid:
+                    self._apply_rpdo(rpdo, data)
 
     def _on_rpdo(self, can_id: int, data: bytes) -> None:
         for pdo in self.objects.rpdos:
-            if pdo.valid and pdo.cob_id == can_id:
-                if pdo.synchronous:
+            rpdo = pdo.layout()
+            if rpdo.valid and rpdo.cob_id == can_id:
+                if rpdo.synchronous:
                     self._pending[pdo.number] = data
                 else:
-                    self._apply_rpdo(pdo, data)
+                    self._apply_rpdo(rpdo, data)
 
-    def _apply_rpdo(self, pdo: PdoChannel, data: bytes) -> None:
-        values = pdo.unpack(data)
+    def _apply_rpdo(self, rpdo: PdoLayout, data: bytes) -> None:
+        values = rpdo.unpack(data)
         if values is None:
-            expected = sum(e.dtype.size for e in pdo.mapped())
-            too_long = len(data) > expected
+            too_long = len(data) > rpdo.codec.size
             self._emcy(EmcyCode.PDO_LENGTH_EXCEEDED if too_long else EmcyCode.PDO_LENGTH)
             return
-        for entry, value in values:
+        for entry, value in zip(rpdo.entries, values, strict=True):
             # a value the drive refuses is dropped, as an SDO write of it would be
             with contextlib.suppress(SdoAbortError):
                 self.od.write(entry, value)
@@ -307,7 +319,7 @@ class EmulatedDrive:
     def _timers(self, now_ns: int) -> None:
         self._now_ns = now_ns
         self._sdo.tick(now_ns)
-        period_ns = self.od.value(0x1017) * 1_000_000
+        period_ns = self._heartbeat_period.read() * 1_000_000
         if period_ns == 0:
             self._next_heartbeat_ns = None
         elif self._next_heartbeat_ns is None:
@@ -317,7 +329,7 @@ class EmulatedDrive:
             self._next_heartbeat_ns += period_ns
             if self._next_heartbeat_ns <= now_ns:  # after a long gap: no burst of beats
                 self._next_heartbeat_ns = now_ns + period_ns
-        consumer = self.od.value(0x1016, 1)
+        consumer = self._heartbeat_consumer.read()
         timeout_ns = (consumer & 0xFFFF) * 1_000_000
         seen = self._master_seen_ns
         if timeout_ns and seen is not None and now_ns - seen > timeout_ns:
@@ -325,7 +337,7 @@ class EmulatedDrive:
             self._heartbeat_lost()
 
     def _master_heartbeat(self, can_id: int, now_ns: int) -> None:
-        consumer = self.od.value(0x1016, 1)
+        consumer = self._heartbeat_consumer.read()
         if consumer & 0xFFFF and can_id == 0x700 + (consumer >> 16 & 0x7F):
             self._master_seen_ns = now_ns
 
@@ -381,11 +393,10 @@ class EmulatedDrive:
     def _update_current(self) -> None:
         current_A = 0.0
         saturated = False
-        od = self.od
-        if self.state is DriveState.OPERATION_ENABLED and od.value(0x6060) == MODE_CST:
-            per_mille = od.value(0x6071) + od.value(0x60B2)
-            demand_A = per_mille * od.value(0x3001, 1) * 1e-6  # per mille of mA
-            limit_A = od.value(0x3001, 2) * 1e-3
+        if self.state is DriveState.OPERATION_ENABLED and self._mode.read() == MODE_CST:
+            per_mille = self._target_torque.read() + self._torque_offset.read()
+            demand_A = per_mille * self._rated_current.read() * 1e-6  # per mille of mA
+            limit_A = self._max_current.read() * 1e-3
             saturated = abs(demand_A) > limit_A
             current_A = max(-limit_A, min(limit_A, demand_A))
         self.saturated = saturated

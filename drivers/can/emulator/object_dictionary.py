@@ -124,12 +124,19 @@ class Entry:
         return self.getter() if self.getter is not None else self.value
 
 
+COMMUNICATION_AREA = range(0x1000, 0x2000)
+"""CiA 301's communication profile area: identity, heartbeat, SDO and PDO objects."""
+
+
 class ObjectDictionary:
     """The objects of one node, by (index, sub-index)."""
 
     def __init__(self) -> None:
         self._entries: dict[tuple[int, int], Entry] = {}
         self._indices: set[int] = set()
+        self.communication_writes = 0
+        """Counts writes and resets in the communication area (COMMUNICATION_AREA): what
+        is derived from those objects, a PDO's layout say, is stale when it changed."""
 
     def add(self, entry: Entry) -> Entry:
         key = (entry.index, entry.subindex)
@@ -153,6 +160,8 @@ class ObjectDictionary:
     def set(self, index: int, subindex: int, value: int) -> None:
         """Set a value from inside the device: no access or range checks."""
         self.entry(index, subindex).value = value
+        if index in COMMUNICATION_AREA:
+            self.communication_writes += 1
 
     def upload(self, index: int, subindex: int) -> bytes:
         """The bytes an SDO upload returns."""
@@ -186,11 +195,15 @@ class ObjectDictionary:
         if entry.check is not None:
             entry.check(value)
         entry.value = value
+        if entry.index in COMMUNICATION_AREA:
+            self.communication_writes += 1
         if entry.on_write is not None:
             entry.on_write(value)
 
     def reset(self, first_index: int, last_index: int) -> None:
         """Every object in [first_index, last_index] back to its default (an NMT reset)."""
+        if first_index < COMMUNICATION_AREA.stop and last_index >= COMMUNICATION_AREA.start:
+            self.communication_writes += 1
         for entry in self._entries.values():
             if first_index <= entry.index <= last_index:
                 entry.value = entry.default

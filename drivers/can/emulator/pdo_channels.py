@@ -6,11 +6,15 @@ and, entry by entry, only while its sub-index 0 is 0; its CAN-ID may change only
 it is disabled. That is the COB-ID "bit 31 dance" of every CANopen bring-up. Only the
 synchronous transmission types are emulated: TPDOs go out on every n-th SYNC (1..240),
 RPDOs are applied at the next SYNC (0..240) or on reception (254, 255).
+The SYNC path reads a PDO through its `layout()`: CAN-ID, transmission type, mapped
+objects and one precompiled struct, built again only after a write to the communication
+area (a remap, an NMT reset), never per frame.
 Dataflow position: between the bus and the drive's object dictionary.
 """
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 
 from drivers.can.emulator.object_dictionary import (
@@ -40,6 +44,38 @@ _RESTRICTED_IDS = (
 """CAN-IDs CiA 301 reserves for NMT, SDO and error control; no PDO may take them."""
 
 
+_STRUCT_CODES = {(1, False): "B", (2, False): "H", (4, False): "I",
+                 (1, True): "b", (2, True): "h", (4, True): "i"}  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class PdoLayout:
+    """A PDO as its communication and mapping objects are now."""
+
+    valid: bool
+    cob_id: int
+    trans_type: int
+    entries: tuple[Entry, ...]
+    """The mapped objects, in frame order."""
+    codec: struct.Struct
+    """Their values, little-endian, back to back."""
+
+    @property
+    def synchronous(self) -> bool:
+        return self.trans_type <= 240
+
+    def pack(self) -> bytes:
+        """A TPDO's data from the present values of its objects."""
+        return self.codec.pack(*[entry.read() for entry in self.entries])
+
+    def unpack(self, data: bytes) -> tuple[int, ...] | None:
+        """An RPDO's values, in `entries` order; None when the frame's length is not the
+        mapping's."""
+        if len(data) != self.codec.size:
+            return None
+        return self.codec.unpack(data)
+
+
 @dataclass(slots=True)
 class PdoChannel:
     """One PDO: its objects in the dictionary, and packing of its data."""
@@ -53,6 +89,9 @@ class PdoChannel:
     """Mapping entries, index << 16 | sub-index << 8 | bits."""
     default_trans_type: int = 1
     syncs_since_sent: int = field(default=0)
+    _layout: PdoLayout | None = field(default=None, repr=False)
+    _layout_stamp: int = field(default=-1, repr=False)
+    """The dictionary's `communication_writes` when `_layout` was built."""
 
     def __post_init__(self) -> None:
         od = self.od
@@ -134,39 +173,29 @@ class PdoChannel:
     def trans_type(self) -> int:
         return self.od.value(self.com_index, 2)
 
-    @property
-    def synchronous(self) -> bool:
-        return self.trans_type <= 240
-
     def mapped(self) -> list[Entry]:
         """The mapped objects, in frame order."""
         count = self.od.value(self.map_index, 0)
         return [self._target(self.od.value(self.map_index, sub)) for sub in range(1, count + 1)]
 
-    def pack(self) -> bytes:
-        """A TPDO's data from the present values of its objects."""
-        return b"".join(
-            e.read().to_bytes(e.dtype.size, "little", signed=e.dtype.signed) for e in self.mapped()
-        )
+    def layout(self) -> PdoLayout:
+        """What the SYNC path needs of this PDO, rebuilt only after the communication area
+        changed."""
+        stamp = self.od.communication_writes
+        layout = self._layout
+        if layout is None or self._layout_stamp != stamp:
+            entries = tuple(self.mapped())
+            codes = "".join(_STRUCT_CODES[e.dtype.size, e.dtype.signed] for e in entries)
+            layout = PdoLayout(
+                self.valid, self.cob_id, self.trans_type, entries, struct.Struct("<" + codes)
+            )
+            self._layout, self._layout_stamp = layout, stamp
+        return layout
 
-    def unpack(self, data: bytes) -> list[tuple[Entry, int]] | None:
-        """An RPDO's values by object; None when the frame's length is not the mapping's."""
-        entries = self.mapped()
-        if len(data) != sum(e.dtype.size for e in entries):
-            return None
-        values = []
-        offset = 0
-        for entry in entries:
-            size = entry.dtype.size
-            raw = data[offset : offset + size]
-            values.append((entry, int.from_bytes(raw, "little", signed=entry.dtype.signed)))
-            offset += size
-        return values
-
-    def due(self) -> bool:
-        """Count one SYNC; True when this TPDO goes out on it."""
+    def due(self, trans_type: int) -> bool:
+        """Count one SYNC; True when this TPDO (of that transmission type) goes out on it."""
         self.syncs_since_sent += 1
-        if self.syncs_since_sent >= self.trans_type:
+        if self.syncs_since_sent >= trans_type:
             self.syncs_since_sent = 0
             return True
         return False
