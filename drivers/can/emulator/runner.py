@@ -12,7 +12,10 @@ and only then writes the log, so a SYNC's answers leave before anything else is 
 The drives of a hub channel are switched on when the master (a client of another
 process) has joined it, so a master that starts after the emulator sees their boot-up;
 a later master resets them (NMT) to see it again. Nothing here is real-time:
-`LatencyStats` measures how long after its reception each SYNC was answered.
+`LatencyStats` measures how long after its reception each SYNC was answered, and a pass
+that ended more than `STALL_REPORT_S` after its wait should have is reported as a stall
+(`stalled 4.9 ms at monotonic ...`): the process did not run, so its nodes could not
+answer, which a server rightly finds stale; that is the machine, not the rig.
 Dataflow position: the world and its bus, in a process of their own.
 """
 
@@ -47,6 +50,10 @@ HUB_INTERFACE = "biartic-hub"
 POLL_MS = 1
 """The longest wait for a frame: the drives' timers run at least this often."""
 PREFIX = "biartic emulate:"
+STALL_REPORT_S = 0.001
+"""A pass that ends this much later than its wait should have is a stall, reported."""
+STALLS_REPORTED = 50
+"""Stalls reported line by line; the summary counts every one."""
 HOST_EXIT_TIMEOUT_S = 5.0
 
 
@@ -189,7 +196,10 @@ class Emulator:
         self._log: FrameLog | None = None
         self._rig: EmulatedRig | None = None
         self.stats = LatencyStats()
+        self.stalls = 0
+        self.longest_stall_s = 0.0
         self.first_sync_s: float | None = None
+        self._cpu_at_first_sync_s = 0.0
         self.send_failures = 0
         self._pending_faults = sorted(settings.faults, key=lambda f: f.after_first_sync_s)
 
@@ -272,8 +282,9 @@ class Emulator:
             # timeout has microseconds, poll's whole milliseconds would make it late
             due_ns = rig.next_timer_ns()
             wait_s = POLL_MS * 1e-3
+            waited_ns = monotonic_ns()
             if due_ns is not None:
-                wait_s = min(wait_s, max(due_ns - monotonic_ns(), 0) * 1e-9)
+                wait_s = min(wait_s, max(due_ns - waited_ns, 0) * 1e-9)
             select.select(readable, (), (), wait_s)
             drained = True
             while drained:  # until a pass over every bus finds nothing more
@@ -289,6 +300,21 @@ class Emulator:
             self._apply_due_faults()
             if self._log is not None:
                 self._log.write_pending(now_ns * 1e-9)
+            self._note_stall(waited_ns, wait_s)
+
+    def _note_stall(self, waited_ns: int, wait_s: float) -> None:
+        """Report a pass that ended `STALL_REPORT_S` later than its wait should have."""
+        end_ns = time.monotonic_ns()
+        late_s = (end_ns - waited_ns) * 1e-9 - wait_s
+        if late_s <= STALL_REPORT_S:
+            return
+        self.stalls += 1
+        self.longest_stall_s = max(self.longest_stall_s, late_s)
+        if self.stalls <= STALLS_REPORTED:
+            self._report(
+                f"{PREFIX} stalled {late_s * 1e3:.1f} ms at monotonic {end_ns * 1e-9:.6f}: "
+                "the process did not run, its nodes could not answer"
+            )
 
     def _drain(self, channel: _Channel) -> bool:
         bus, rig, log = channel.bus, self.rig, self._log
@@ -338,6 +364,7 @@ class Emulator:
 
     def _first_sync(self, stamp_s: float) -> None:
         self.first_sync_s = stamp_s
+        self._cpu_at_first_sync_s = time.process_time()
         self._report(f"{PREFIX} first SYNC at monotonic {stamp_s:.6f}: fault times count from it")
         if self._log is not None:
             self._log.first_sync(stamp_s)
@@ -371,7 +398,17 @@ class Emulator:
         failures = f", {self.send_failures} frames not sent" if self.send_failures else ""
         frames = f", {self._log.frames} frames logged" if self._log is not None else ""
         summary = self.stats.summary()
-        return f"{PREFIX} stopped: world at t={world_s:.3f} s; {summary}{failures}{frames}"
+        if self.stalls:
+            summary += (
+                f"; {self.stalls} stalls of more than {STALL_REPORT_S * 1e3:g} ms, "
+                f"the longest {self.longest_stall_s * 1e3:.1f} ms"
+            )
+        cost = ""
+        if self.first_sync_s is not None and world_s > 0.0:
+            cycles = world_s / self.settings.sim.period_s
+            cpu_us = (time.process_time() - self._cpu_at_first_sync_s) / cycles * 1e6
+            cost = f"; {cpu_us:.0f} us of CPU per cycle (this process, its hubs not counted)"
+        return f"{PREFIX} stopped: world at t={world_s:.3f} s; {summary}{failures}{frames}{cost}"
 
     def close(self) -> None:
         """Drives at zero current, buses and hubs down, the log closed; idempotent."""
