@@ -168,6 +168,7 @@ class RigLoop:
             backend.ankle,
             backend.ankle.current_limit_A,
             backend.bowden.current_limit_A,
+            spec.period_s,
         )
         self.stack.start()
         self.state = RigState.IDLE
@@ -347,14 +348,18 @@ class RigLoop:
             frame = sensors.read(since_last_s)
             # check that frame, the bus and this tick's timing: a fault latches before any
             # write
-            age_s, device = sensors.oldest_sample(backend.now_ns())
+            age_s, device, missed_ticks = sensors.oldest_sample(backend.now_ns())
             self.oldest_sample_age_s = age_s
             self.oldest_sample_device = device
             moving = self.state is RigState.RUNNING or self.state is RigState.STOPPING
             # overruns and stale readings matter while currents flow; idle, a late tick or
             # a late frame harms nothing, and start is refused while a device is stale
             code = gate.check(
-                frame, lateness_s if moving else 0.0, age_s if moving else 0.0, device
+                frame,
+                lateness_s if moving else 0.0,
+                age_s if moving else 0.0,
+                device,
+                missed_ticks if moving else 0,
             )
             detail = gate.fault_detail
             reported = backend.check()

@@ -35,7 +35,9 @@ class SafetyLimits:
     end_stop_ramp_rad: float = math.radians(5.0)
     """Over the last 5 deg before an end stop, current that pushes into it fades to 0."""
     stale_after_s: float = 0.005
-    """A device whose newest sample is older than this is stale (5 ticks)."""
+    """A device is stale when it gave no new sample at any of the ticks in this time
+    (5 ticks of 1 ms): counted in ticks, not read off the clock, so a tick that woke late
+    is the loop's (`overruns`), not a device that has had no SYNC to answer since."""
     max_consecutive_overruns: int = 5
     overrun_threshold_s: float = 0.0005
     """A tick that wakes later than this after its deadline is an overrun."""
@@ -85,6 +87,7 @@ class SafetyGate:
         "_bowden_limit_A",
         "_limits",
         "_prosthesis_limit_A",
+        "_stale_ticks",
         "consecutive_overruns",
         "enabled",
         "fault_detail",
@@ -97,8 +100,11 @@ class SafetyGate:
         ankle: AnkleProsthesisParams,
         prosthesis_current_limit_A: float,
         bowden_current_limit_A: float,
+        period_s: float = 0.001,
     ) -> None:
         self._limits = limits
+        self._stale_ticks = max(1, int(limits.stale_after_s / period_s + 1e-9))
+        """The ticks in a row without a new sample that `stale_after_s` spans."""
         self._ankle_min_rad = ankle.ankle_min_rad
         self._ankle_max_rad = ankle.ankle_max_rad
         self._prosthesis_limit_A = prosthesis_current_limit_A
@@ -137,15 +143,21 @@ class SafetyGate:
         )
 
     def check(
-        self, f: SensorFrame, lateness_s: float, oldest_age_s: float, oldest_device: str
+        self,
+        f: SensorFrame,
+        lateness_s: float,
+        oldest_age_s: float,
+        oldest_device: str,
+        missed_ticks: int,
     ) -> FaultCode | None:
         """The fault this tick shows, if any; `fault_detail` says what exactly.
 
         `oldest_age_s` is the age of the oldest reading of this tick, `oldest_device`
-        the device it came from (server/sensing.py, `SensorReader.oldest_sample`)."""
+        the device it came from, `missed_ticks` how many reads in a row found nothing new
+        of it (server/sensing.py, `SensorReader.oldest_sample`)."""
         return (
             self._check_timing(lateness_s)
-            or self._check_readings(f, oldest_age_s, oldest_device)
+            or self._check_readings(f, oldest_age_s, oldest_device, missed_ticks)
             or self._check_limits(f)
         )
 
@@ -170,13 +182,14 @@ class SafetyGate:
         return FaultCode.OVERRUNS
 
     def _check_readings(
-        self, f: SensorFrame, oldest_age_s: float, oldest_device: str
+        self, f: SensorFrame, oldest_age_s: float, oldest_device: str, missed_ticks: int
     ) -> FaultCode | None:
         limit_s = self._limits.stale_after_s
-        if not oldest_age_s <= limit_s:  # first: a stale device's value is no reading
+        # first: a stale device's value is no reading
+        if missed_ticks >= self._stale_ticks:
             self.fault_detail = (
-                f"{oldest_device}: newest sample is {oldest_age_s * 1e3:.1f} ms old "
-                f"(limit {limit_s * 1e3:.1f} ms)"
+                f"{oldest_device}: newest sample is {oldest_age_s * 1e3:.1f} ms old, "
+                f"none new in {missed_ticks} ticks (limit {limit_s * 1e3:.1f} ms)"
             )
             return FaultCode.STALE_SENSOR
         for name in _FRAME_FIELDS:

@@ -121,6 +121,7 @@ class SensorReader:
         "_r_knee",
         "_spring_k",
         "frame",
+        "missed_ticks",
         "sample_times_ns",
     )
 
@@ -142,6 +143,8 @@ class SensorReader:
         self.frame = SensorFrame()
         self.sample_times_ns = [0] * len(DEVICE_NAMES)
         """When each device (in DEVICE_NAMES order) sampled its reading of this tick."""
+        self.missed_ticks = [0] * len(DEVICE_NAMES)
+        """How many reads in a row, up to this one, found no new sample of each device."""
 
     def read(self, dt_s: float | None = None) -> SensorFrame:
         """Every device once, into `frame` and `sample_times_ns`; `dt_s` since the last
@@ -149,19 +152,18 @@ class SensorReader:
         DriverNotAnsweringError out of here."""
         d = self._devices
         f = self.frame
-        times = self.sample_times_ns
         ankle_motor = d.ankle_drive.read()
         ankle = d.ankle_encoder.read()
         bowden_motor = d.bowden_drive.read()
         force = d.bowden_force_sensor.read()
         knee = d.knee_encoder.read()
         imu = d.shank_imu.read()
-        times[0] = ankle_motor.time_ns
-        times[1] = ankle.time_ns
-        times[2] = bowden_motor.time_ns
-        times[3] = force.time_ns
-        times[4] = knee.time_ns
-        times[5] = imu.time_ns
+        self._note(0, ankle_motor.time_ns)
+        self._note(1, ankle.time_ns)
+        self._note(2, bowden_motor.time_ns)
+        self._note(3, force.time_ns)
+        self._note(4, knee.time_ns)
+        self._note(5, imu.time_ns)
         alpha = ankle.angle_rad
         f.ankle_angle_rad = alpha
         f.knee_angle_rad = knee.angle_rad
@@ -188,11 +190,18 @@ class SensorReader:
         f.cable_path_acceleration_m_s2 = cable_motion.acceleration
         return f
 
-    def oldest_sample(self, now_ns: int) -> tuple[float, str]:
-        """(age in s, device name) of the oldest reading of this tick."""
+    def _note(self, index: int, time_ns: int) -> None:
+        """Device `index`'s sample time of this read; a time seen before is no new sample."""
+        times = self.sample_times_ns
+        self.missed_ticks[index] = self.missed_ticks[index] + 1 if time_ns == times[index] else 0
+        times[index] = time_ns
+
+    def oldest_sample(self, now_ns: int) -> tuple[float, str, int]:
+        """(age in s, device name, its missed ticks) of the oldest reading of this tick."""
         times = self.sample_times_ns
         oldest = min(times)
-        return (now_ns - oldest) * 1e-9, DEVICE_NAMES[times.index(oldest)]
+        index = times.index(oldest)
+        return (now_ns - oldest) * 1e-9, DEVICE_NAMES[index], self.missed_ticks[index]
 
     def restart_estimates(self) -> None:
         """Forget the derivative filters' history (at start, after a fault)."""

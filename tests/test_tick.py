@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -38,7 +39,8 @@ from drivers.sim.backend import SimulatedBackend
 from server.clock import deadline_ticks
 from server.normative import normative_curves
 from server.rig_loop import RigLoop, RigSpec, bring_up
-from server.safety import SafetyLimits
+from server.safety import SafetyGate, SafetyLimits
+from server.sensing import SensorFrame
 
 PERIOD_S = 0.001
 
@@ -318,8 +320,27 @@ def test_stale_sensor_names_the_device_that_went_stale() -> None:
     walk.run(100)
     walk.loop.inject("stale_force")
     walk.run(10)
-    assert walk.loop.faults[0].startswith("stale_sensor: bowden_force_sensor: newest sample is")
+    detail = walk.loop.faults[0]
+    assert detail.startswith("stale_sensor: bowden_force_sensor: newest sample is"), detail
     assert walk.loop.oldest_sample_age_s > SafetyLimits().stale_after_s
+    missed = re.search(r"none new in (\d+) ticks \(limit 5\.0 ms\)", detail)
+    assert missed is not None, detail
+    assert int(missed.group(1)) >= 5, detail
+
+
+def test_a_late_tick_is_the_loops_not_a_device_that_answered_the_tick_before() -> None:
+    """The loop woke 4 ms late and this tick's frame is not in yet: the newest sample is
+    older than the 3 ms limit, but the device missed one tick, not the limit's three."""
+    gate = SafetyGate(SafetyLimits(stale_after_s=0.003), AnkleProsthesisParams(), 30.0, 40.0)
+    frame = SensorFrame()
+    assert gate.check(frame, 0.0, 0.0042, "ankle_drive", missed_ticks=1) is None
+    assert gate.check(frame, 0.0, 0.0042, "ankle_drive", missed_ticks=2) is None
+    # silent for three ticks on time, and older than the limit: stale
+    assert gate.check(frame, 0.0, 0.0034, "ankle_drive", missed_ticks=3) is FaultCode.STALE_SENSOR
+    assert "ankle_drive: newest sample is 3.4 ms old, none new in 3 ticks" in gate.fault_detail
+    # a stuck sensor's frames come on time, each the same: three ticks without a new
+    # sample are the limit, whatever the age
+    assert gate.check(frame, 0.0, 0.0030, "shank_imu", missed_ticks=3) is FaultCode.STALE_SENSOR
 
 
 def test_idle_a_stale_device_latches_nothing_but_start_is_refused_naming_it() -> None:
