@@ -22,11 +22,10 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -m "not rig_timing"
+	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest
 
-# The emulated CAN rig across processes (tests marked rig_timing): faults latched within
-# milliseconds, a walk tracked within 1.2x. On a shared 2-CPU VM a healthy node's frames
-# now and then come too late and these fail for the machine, so `make test` leaves them.
+# Only the emulated CAN rig across processes (tests marked rig_timing, in `make test` too):
+# faults latched within 5 ms, a walk tracked within 1.2x.
 test-rig: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -m rig_timing
 

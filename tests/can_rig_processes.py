@@ -14,6 +14,7 @@ import contextlib
 import itertools
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -164,6 +165,19 @@ def running_emulator(
         yield emulator
     finally:
         emulator.stop()
+
+
+_STALL = re.compile(r"stalled (\d+\.\d) ms at monotonic (\d+\.\d+)")
+
+
+def emulator_stalls(emulator: EmulatorProcess) -> list[tuple[float, float]]:
+    """(monotonic end, length in s) of each stall the emulator reported so far: passes
+    in which the machine did not run it (drivers/can/emulator/runner.py)."""
+    return [
+        (float(m.group(2)), float(m.group(1)) * 1e-3)
+        for line in emulator.refresh()
+        if (m := _STALL.search(line))
+    ]
 
 
 def read_log(files: RigFiles) -> list[can.Message]:

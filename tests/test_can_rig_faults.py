@@ -14,22 +14,24 @@ either drive with a non-zero target torque later than that after it.
     ankle_encoder:nan     the out-of-range frame, 21474.8 rad   ankle_range
     bowden_drive:bus-off  a bus-error frame, then silence       bus_error: drives: error frame
 
-A fault the bus reports itself (an EMCY, a bus-off's error frame, a reading out of
-range) is latched within 5 ms of its effect. A node gone silent or stuck shows nothing
-until its reading is older than `[safety] stale_after_s`, and its last frame came up to
-a cycle (and the emulator's answer time) before the effect: the server latches it
-`stale_after_s` plus up to two cycles after it. These tests set 10 ms. With 3 ms the
-silent and stuck nodes were latched 3.3-4.6 ms after the effect, within the 5 ms the
-issue asks for; but on this 2-CPU VM, with the emulator a Python process standing in for
-the hardware, a healthy node's frames now and then came 4-6 ms apart (in about one
-walk of three), and the server rightly latched stale_sensor before the drill: what the
-tests would then show is this machine's jitter, not the rig. A lab on a real bus, whose
-nodes answer in hardware, can set 3 ms.
+Each is latched within 5 ms of its effect, with `[safety] stale_after_s` at 3 ms: a node
+gone silent or stuck is stale once its newest sample is older than that and it answered
+none of the three SYNCs since (server/safety.py), which the server finds at the third.
+
+The emulator is a Python process standing in for hardware, and on a shared VM it is now
+and then not scheduled for milliseconds; it reports each such stall (`stalled 4.9 ms at
+monotonic ...`, drivers/can/emulator/runner.py), and the server's ticks show its own.
+A drill whose window (from 50 ms before the effect to 5 ms after the latch, or before
+the first fault when that is another) holds a stall of either measures the machine, not
+the rig: it is void, said so in the output, and run again, up to `ATTEMPTS` times. A
+fault that no stall explains fails the test.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -37,6 +39,8 @@ import pytest
 from tests.can_rig_processes import (
     RPDO1,
     TIMEOUT_S,
+    RigFiles,
+    emulator_stalls,
     read_log,
     rig_files,
     running_emulator,
@@ -51,12 +55,14 @@ FAULT_AT_S = 4.0
 """After the first SYNC (the server's bring-up): its start-up, calibrate, start and the
 0.5 s start ramp come before it on a warm design cache (the fixture below)."""
 LATCH_WITHIN_S = 0.005
-"""For a fault the bus reports itself."""
-STALE_AFTER_S = 0.010
-"""Silence is found once a reading is older than this (the module's docstring)."""
-SILENCE_LATCH_WITHIN_S = STALE_AFTER_S + 0.002
-"""For a node gone silent or stuck: the stale limit and up to two cycles."""
+STALE_AFTER_S = 0.003
 HEAD = f"[safety]\nstale_after_s = {STALE_AFTER_S}\n"
+ATTEMPTS = 3
+BEFORE_EFFECT_S = 0.050
+"""How far before the effect a stall voids a drill: the node's last frames and the
+server's view of them come before the effect."""
+SERVER_STALL_S = 0.002
+"""Ticks of the server this far apart (twice the period) are a stall of the server."""
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -66,6 +72,72 @@ def warm_design_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     files = rig_files(tmp_path_factory.mktemp("warm"))
     with running_emulator(files), running_rig_server(files, files.log.with_name("server.err")):
         pass
+
+
+@dataclass(frozen=True)
+class Drill:
+    """One walk with the fault, as the server, the emulator and its log saw it."""
+
+    files: RigFiles
+    faults: list[dict[str, object]]
+    latch_s: float
+    """The wake-up of the tick that latched the first fault, CLOCK_MONOTONIC."""
+    effect_s: float
+    ticks: list[dict[str, object]]
+    """Every telemetry sample, by seq."""
+    stalls: list[tuple[float, float]]
+    """(monotonic end, length in s) of each stall the emulator reported."""
+
+    def void_because(self, latched: str) -> str | None:
+        """Why this drill measures the machine rather than the rig, if it does."""
+        first_is_drill = str(self.faults[0]["detail"]).startswith(latched)
+        end_s = self.latch_s + LATCH_WITHIN_S
+        start_s = self.effect_s - BEFORE_EFFECT_S
+        if not first_is_drill:
+            start_s, end_s = self.latch_s - BEFORE_EFFECT_S, self.latch_s + LATCH_WITHIN_S
+        found = [
+            f"the emulator stalled {length_s * 1e3:.1f} ms, ending at {at_s:.6f}"
+            for at_s, length_s in self.stalls
+            if at_s >= start_s and at_s - length_s <= end_s
+        ]
+        wakes = [int(str(s["tick_monotonic_ns"])) * 1e-9 for s in self.ticks]
+        found += [
+            f"the server's ticks were {(b - a) * 1e3:.1f} ms apart at {b:.6f}"
+            for a, b in itertools.pairwise(wakes)
+            if b - a > SERVER_STALL_S and b >= start_s and a <= end_s
+        ]
+        if not found:
+            return None
+        return f"{'; '.join(found)} (first fault: {self.faults[0]['detail']})"
+
+
+def _drill(fault: str, tmp_path: Path) -> Drill:
+    tmp_path.mkdir()
+    files = rig_files(tmp_path, head=HEAD)
+    emulated = running_emulator(files, f"{fault}@{FAULT_AT_S}")
+    with emulated as emulator, running_rig_server(files, tmp_path / "server.err") as rig:
+        start_walking(rig)
+        emulator.wait_line(f"fault {fault} at", FAULT_AT_S + TIMEOUT_S)
+        wait_until(
+            lambda: any(e["kind"] == "fault" for e in rig.event_list()), TIMEOUT_S, "a fault"
+        )
+        faults = [e for e in rig.event_list() if e["kind"] == "fault"]
+        assert rig.state() == "fault"
+        # the tick that latched it, on CLOCK_MONOTONIC
+        seq = int(str(faults[0]["seq"]))
+        wait_until(lambda: any(s["seq"] == seq for s in rig.samples()), TIMEOUT_S, "its tick")
+        ticks = sorted(rig.samples(), key=lambda s: int(str(s["seq"])))
+    by_seq = {s["seq"]: s for s in ticks}
+    (record,) = json.loads(files.sidecar.read_text(encoding="utf-8"))["faults"]
+    stalls = emulator_stalls(emulator)
+    return Drill(
+        files,
+        faults,
+        int(str(by_seq[seq]["tick_monotonic_ns"])) * 1e-9,
+        float(record["effect_monotonic_s"]),
+        ticks,
+        stalls,
+    )
 
 
 @pytest.mark.parametrize(
@@ -81,40 +153,33 @@ def warm_design_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
 def test_a_fault_mid_walk_latches_in_time_and_zeroes_the_torque(
     fault: str, latched: str, tmp_path: Path
 ) -> None:
-    within_s = SILENCE_LATCH_WITHIN_S if latched.startswith("stale_sensor") else LATCH_WITHIN_S
-    files = rig_files(tmp_path, head=HEAD)
-    emulated = running_emulator(files, f"{fault}@{FAULT_AT_S}")
-    with emulated as emulator, running_rig_server(files, tmp_path / "server.err") as rig:
-        start_walking(rig)
-        emulator.wait_line(f"fault {fault} at", FAULT_AT_S + TIMEOUT_S)
-        wait_until(
-            lambda: any(e["kind"] == "fault" for e in rig.event_list()), TIMEOUT_S, "a fault"
-        )
-        faults = [e for e in rig.event_list() if e["kind"] == "fault"]
-        assert rig.state() == "fault"
-        # the tick that latched it, on CLOCK_MONOTONIC
-        seq = int(str(faults[0]["seq"]))
-        wait_until(lambda: any(s["seq"] == seq for s in rig.samples()), TIMEOUT_S, "its tick")
-        by_seq = {s["seq"]: s for s in rig.samples()}
-    (record,) = json.loads(files.sidecar.read_text(encoding="utf-8"))["faults"]
-    effect_s = float(record["effect_monotonic_s"])
+    voided: list[str] = []
+    for attempt in range(ATTEMPTS):
+        drill = _drill(fault, tmp_path / f"attempt-{attempt + 1}")
+        why = drill.void_because(latched)
+        if why is None:
+            break
+        voided.append(why)
+        print(f"{fault}: attempt {attempt + 1} void: {why}")
+    else:
+        pytest.fail(f"every attempt measured the machine's stalls: {voided}")
+    faults, effect_s, latch_s = drill.faults, drill.effect_s, drill.latch_s
     assert str(faults[0]["detail"]).startswith(latched), faults
     assert len(faults) == 1 or fault.endswith(("emcy", "bus-off")), faults  # one fault only
-    latch_s = int(str(by_seq[seq]["tick_monotonic_ns"])) * 1e-9
-    before = [s for s in by_seq.values() if int(str(s["tick_monotonic_ns"])) * 1e-9 < effect_s]
+    before = [s for s in drill.ticks if int(str(s["tick_monotonic_ns"])) * 1e-9 < effect_s]
     assert abs(float(str(before[-1]["prosthesis_current_A"]))) > 0.0, "not walking at the fault"
     print(f"{fault}: latched {(latch_s - effect_s) * 1e3:.2f} ms after its effect")
     # the tick that found it may have woken just before the effect (its SYNC's answers
     # came after), never a whole cycle before
-    assert -0.001 < latch_s - effect_s <= within_s
+    assert -0.001 < latch_s - effect_s <= LATCH_WITHIN_S
 
-    frames = read_log(files)
+    frames = read_log(drill.files)
     torques = [
         (m.timestamp, int.from_bytes(m.data[2:4], "little", signed=True))
         for m in frames
         if m.arbitration_id in RPDO1.values() and m.is_rx
     ]
     assert any(t != 0 for when, t in torques if when < effect_s), "no torque before the fault"
-    late = [(when - effect_s, t) for when, t in torques if when > effect_s + within_s]
+    late = [(when - effect_s, t) for when, t in torques if when > effect_s + LATCH_WITHIN_S]
     assert late, "no RPDO1 after the fault: the log ends too early to tell"
     assert all(t == 0 for _, t in late), late[:5]

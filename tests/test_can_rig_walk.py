@@ -8,6 +8,10 @@ metrics of the recording's walking ticks (`contract.metrics.stride_metrics`, wha
 condition: speed, kappa, stiffness, mass, seed and mismatch of the config, 25 s. The CAN
 path adds one cycle of command delay (an RPDO acts at the next SYNC), quantises the
 commands to per mille of the rated current and the readings to the DBC's resolution.
+
+A walk whose stale node the emulator's own stall explains (it reports each, as
+test_can_rig_faults.py says) measured the machine: it is void, said so, and walked
+again once. Any other fault fails the test.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import io
 import json
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -28,6 +33,7 @@ from recordings.session_reader import read_session
 from tests.bus_helpers import Collector
 from tests.can_rig_processes import (
     TIMEOUT_S,
+    emulator_stalls,
     rig_files,
     running_emulator,
     running_rig_server,
@@ -49,6 +55,9 @@ user_mass_kg = {CONDITION["mass"]}
 seed = {CONDITION["seed"]}
 mismatch = 0.0
 """
+ATTEMPTS = 2
+STALL_WINDOW_S = 0.050
+"""A stale node latched this close to a stall the emulator reported is the stall's."""
 TRACKING = ("prosthesis_torque_rmse_Nm", "bowden_force_rmse_N", "ankle_torque_rmse_Nm")
 """The tracking errors of the summary: each emulated one at most 1.2 x the simulated."""
 FACTOR = 1.2
@@ -65,10 +74,38 @@ def _simulated() -> dict[str, object]:
     return printed
 
 
-def test_walking_the_emulated_rig_tracks_within_1_2x_of_the_simulation(tmp_path: Path) -> None:
+@dataclass(frozen=True)
+class Walk:
+    faults: list[dict[str, object]]
+    recorder: dict[str, object]
+    """The recorder's last status."""
+    stop: dict[str, object]
+    """The reply to `stop`."""
+    stalls: list[tuple[float, float]]
+    """(monotonic end, length in s) of each stall the emulator reported."""
+    latches_s: list[float]
+    """The wake-up of each fault's tick, CLOCK_MONOTONIC."""
+
+    def void_because(self) -> str | None:
+        """Why this walk measured the machine rather than the rig, if it did: a fault the
+        emulator's own stall (a stale node) explains."""
+        found = [
+            f"the emulator stalled {length_s * 1e3:.1f} ms, ending at {at_s:.6f}, and the "
+            f"server latched {fault['detail']}"
+            for fault, latch_s in zip(self.faults, self.latches_s, strict=True)
+            for at_s, length_s in self.stalls
+            if str(fault["detail"]).startswith("stale_sensor")
+            and latch_s - STALL_WINDOW_S <= at_s <= latch_s + STALL_WINDOW_S
+        ]
+        return "; ".join(found) or None
+
+
+def _walk(tmp_path: Path) -> Walk:
+    tmp_path.mkdir()
     files = rig_files(tmp_path, head=HEAD)
     out = tmp_path / "sessions"
-    with running_emulator(files), running_rig_server(files, tmp_path / "server.err") as rig:
+    emulated = running_emulator(files)
+    with emulated as emulator, running_rig_server(files, tmp_path / "server.err") as rig:
         recorder_status = Collector()
         subscriber = rig.client.session.declare_subscriber(
             rig.client.keys.recorder_status, recorder_status.add_json
@@ -80,10 +117,16 @@ def test_walking_the_emulated_rig_tracks_within_1_2x_of_the_simulation(tmp_path:
         try:
             wait_until(recorder_status.snapshot, TIMEOUT_S, "the recorder")
             start_walking(rig)
-            rig.wait_samples(round(WALK_S * 1000), WALK_S + TIMEOUT_S)
+            first = len(rig.samples())
+
+            def walked_or_faulted() -> bool:
+                walked = len(rig.samples()) - first >= round(WALK_S * 1000)
+                return walked or any(e["kind"] == "fault" for e in rig.event_list())
+
+            wait_until(walked_or_faulted, WALK_S + TIMEOUT_S, f"{WALK_S:g} s of walking")
             stop = rig.command("stop")
             assert stop["ok"], stop
-            wait_until(lambda: rig.state() == "idle", TIMEOUT_S, "idle after the stop ramp")
+            wait_until(lambda: rig.state() in ("idle", "fault"), TIMEOUT_S, "the stop ramp")
             wait_until(
                 lambda: recorder_status.snapshot()[-1].get("state") == "waiting",
                 TIMEOUT_S,
@@ -93,8 +136,29 @@ def test_walking_the_emulated_rig_tracks_within_1_2x_of_the_simulation(tmp_path:
         finally:
             subscriber.undeclare()  # type: ignore[no-untyped-call]
             stop_process(recorder)
-        faults = [e["detail"] for e in rig.event_list() if e["kind"] == "fault"]
-    assert not faults, faults
+        faults = [e for e in rig.event_list() if e["kind"] == "fault"]
+        by_seq = {s["seq"]: s for s in rig.samples()}
+    latches_s = [
+        int(str(by_seq[f["seq"]]["tick_monotonic_ns"])) * 1e-9 if f["seq"] in by_seq else 0.0
+        for f in faults
+    ]
+    stalls = emulator_stalls(emulator)
+    return Walk(faults, status, stop, stalls, latches_s)
+
+
+def test_walking_the_emulated_rig_tracks_within_1_2x_of_the_simulation(tmp_path: Path) -> None:
+    voided: list[str] = []
+    for attempt in range(ATTEMPTS):
+        walk = _walk(tmp_path / f"attempt-{attempt + 1}")
+        why = walk.void_because()
+        if why is None:
+            break
+        voided.append(why)
+        print(f"attempt {attempt + 1} void: {why}")
+    else:
+        pytest.fail(f"every attempt measured the machine's stalls: {voided}")
+    assert not walk.faults, [f["detail"] for f in walk.faults]
+    status, stop = walk.recorder, walk.stop
     assert status["dropped"] == 0
 
     session = read_session(Path(str(status["file"])))
