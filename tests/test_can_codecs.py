@@ -232,8 +232,17 @@ def test_example_codecs_equal_cantools(data: st.DataObject) -> None:
         theirs = database.get_message_by_name(codec.message).decode(frame, decode_choices=False)
         assert isinstance(theirs, dict)
         sensor = _config_sensors()[codec.role]
-        expected = [theirs[sensor.signals[field]] for field in codec.fields]
-        assert codec.decode(frame) == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        message = database.get_message_by_name(codec.message)
+        expected = []
+        for field in codec.fields:
+            signal = message.get_signal_by_name(sensor.signals[field])
+            value = theirs[signal.name]
+            assert isinstance(value, float | int)
+            assert signal.minimum is not None  # the example gives every range
+            assert signal.maximum is not None
+            inside = signal.minimum <= value <= signal.maximum
+            expected.append(value if inside else math.nan)  # outside [min|max]: no reading
+        assert codec.decode(frame) == pytest.approx(expected, rel=1e-12, abs=1e-12, nan_ok=True)
 
 
 MIXED_DBC = """VERSION ""
@@ -310,11 +319,44 @@ def test_sensor_encode_equals_cantools_and_round_trips(
     assert abs(decoded[2] - along) <= 2.5e-3 + 1e-9
 
 
-def test_sensor_encode_saturates_and_zeroes_nan() -> None:
+def test_sensor_encode_saturates_at_the_dbc_range_and_zeroes_nan() -> None:
     codecs = compile_sensor_codecs(load_dbc(EXAMPLES / "rig-sensors.dbc"), _config_sensors())
-    assert codecs["imu"].encode((1e9, -1e9, math.nan)) == b"\xff\x7f\x00\x80\x00\x00"
+    # [-32|32] rad/s and [-156.9|156.9] m/s^2: 32000 and -31380 raw
+    frame = codecs["imu"].encode((1e9, -1e9, math.nan))
+    gyro, forward = (32000).to_bytes(2, "little"), (-31380).to_bytes(2, "little", signed=True)
+    assert frame == gyro + forward + b"\0\0"
+    assert codecs["imu"].decode(frame) == pytest.approx((32.0, -156.9, 0.0))
     with pytest.raises(ValueError, match="2 values"):
         codecs["imu"].encode((1.0, 2.0))
+
+
+def test_a_value_outside_the_dbc_range_decodes_to_nan() -> None:
+    """The raw extremes lie outside the example's [min|max]: a sensor's "no reading"."""
+    codecs = compile_sensor_codecs(load_dbc(EXAMPLES / "rig-sensors.dbc"), _config_sensors())
+    imu = codecs["imu"]
+    gyro_max = (32767).to_bytes(2, "little", signed=True)  # 32.767 rad/s > 32
+    decoded = imu.decode(gyro_max + (1962).to_bytes(2, "little") + (0).to_bytes(2, "little"))
+    assert math.isnan(decoded[0])
+    assert decoded[1:] == pytest.approx((9.81, 0.0))
+    encoder = codecs["ankle_encoder"]
+    assert encoder.decode((320000).to_bytes(4, "little", signed=True)) == pytest.approx((3.2,))
+    assert math.isnan(encoder.decode((320001).to_bytes(4, "little", signed=True))[0])
+
+
+def test_each_example_codecs_invalid_frame_decodes_to_nan_in_every_field() -> None:
+    codecs = compile_sensor_codecs(load_dbc(EXAMPLES / "rig-sensors.dbc"), _config_sensors())
+    assert set(codecs) == {"ankle_encoder", "knee_encoder", "load_cell", "imu"}
+    for codec in codecs.values():
+        assert all(math.isnan(value) for value in codec.decode(codec.invalid_frame())), codec
+
+
+def test_a_signal_without_values_outside_its_range_has_no_invalid_frame() -> None:
+    """Mixed's signals give no [min|max] ([0|0]: unbounded), so no raw value is outside
+    them; a float signal's invalid value is NaN itself."""
+    codecs = compile_sensor_codecs(_database(MIXED_DBC), _mixed_sensors())
+    with pytest.raises(ValueError, match="signal 'Pressure' has no raw value outside"):
+        codecs["imu"].invalid_frame()
+    assert math.isnan(codecs["load_cell"].decode(codecs["load_cell"].invalid_frame())[0])
 
 
 def test_missing_message_is_named() -> None:

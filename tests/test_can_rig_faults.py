@@ -11,7 +11,8 @@ either drive with a non-zero target torque later than that after it.
     ankle_drive:emcy      an EMCY (then its statusword, fault)  drive_fault: ankle_drive: EMCY
     imu:stuck             its last frame again: no new sample   stale_sensor: shank_imu
                           (drivers/can/devices.py)
-    ankle_encoder:nan     the out-of-range frame, 21474.8 rad   ankle_range
+    ankle_encoder:nan     a value outside the DBC's [min|max]   non_finite_sensor: ankle_angle_rad
+                          (drivers/can/sensor_codecs.py: NaN)
     bowden_drive:bus-off  a bus-error frame, then silence       bus_error: drives: error frame
 
 Each is latched within 5 ms of its effect, with `[safety] stale_after_s` at 3 ms: a node
@@ -146,7 +147,7 @@ def _drill(fault: str, tmp_path: Path) -> Drill:
         ("load_cell:silent", "stale_sensor: bowden_force_sensor: newest sample is"),
         ("ankle_drive:emcy", "drive_fault: ankle_drive: EMCY 0x2310"),
         ("imu:stuck", "stale_sensor: shank_imu: newest sample is"),
-        ("ankle_encoder:nan", "ankle_range: ankle angle"),
+        ("ankle_encoder:nan", "non_finite_sensor: ankle_angle_rad is nan"),
         ("bowden_drive:bus-off", "bus_error: drives: error frame"),
     ],
 )

@@ -6,8 +6,11 @@ and an offset per reading field, so the tick decodes a frame in one `unpack_from
 multiply-add per field: 0.4-0.6 us a frame here, where cantools 45 takes 1.5-2 us
 (docs/can-transport.md). What a Struct cannot say is refused here, naming the message
 and the signal: a signal that does not start on a byte or is not 8, 16, 32 or 64 bits
-wide, a multiplexed one, a configured message or signal the DBC lacks. The device
-emulator uses the same codecs the other way (`encode_into`: SI -> frame).
+wide, a multiplexed one, a configured message or signal the DBC lacks. A signal's
+[min|max] in the DBC is what a reading may be: a value outside it (a sensor's error
+code, a corrupt frame) is no reading and decodes to NaN, which the safety gate latches
+as `non_finite_sensor`. The device emulator uses the same codecs the other way
+(`encode_into`: SI -> frame, saturated at [min|max]; `invalid_frame`: what `nan` sends).
 Dataflow position: start-up (`load_sensor_codecs`), then `read sensors` in the tick.
 """
 
@@ -46,6 +49,9 @@ class SignalLayout:
     raw_min: float
     raw_max: float
     is_float: bool
+    minimum: float = -math.inf
+    """The DBC's [min|max] in SI units (unbounded where it gives none)."""
+    maximum: float = math.inf
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +73,8 @@ class SensorCodec:
     __slots__ = (
         "_encode_steps",
         "_groups",
+        "_maxima",
+        "_minima",
         "_offsets",
         "_positions",
         "_scales",
@@ -114,15 +122,36 @@ class SensorCodec:
             (layout, struct.Struct((">" if layout.big_endian else "<") + layout.code))
             for layout in layouts
         )
+        self._minima = tuple(layout.minimum for layout in layouts)
+        self._maxima = tuple(layout.maximum for layout in layouts)
 
     def __repr__(self) -> str:
         return f"SensorCodec({self.role!r}, {self.message!r}, 0x{self.frame_id:X})"
 
     def decode(self, data: bytes | bytearray) -> tuple[float, ...]:
-        """The reading fields of one frame, in SI units; the frame must have `length`
-        bytes (a driver counts other lengths as bad frames before it calls this)."""
+        """The reading fields of one frame, in SI units, NaN for a value outside its
+        signal's [min|max]; the frame must have `length` bytes (a driver counts other
+        lengths as bad frames before it calls this)."""
         if len(data) != self.length:
             raise ValueError(f"{self.message}: {len(data)} data bytes, the DBC says {self.length}")
+        values = self._scaled(data)
+        lo, hi = self._minima, self._maxima
+        # unrolled for the rig's messages, as `_scaled` is
+        n = len(values)
+        if n == 1:
+            if lo[0] <= values[0] <= hi[0]:
+                return values
+        elif n == 3:
+            a, b, c = values
+            if lo[0] <= a <= hi[0] and lo[1] <= b <= hi[1] and lo[2] <= c <= hi[2]:
+                return values
+        elif all(a <= v <= b for v, a, b in zip(values, lo, hi, strict=True)):
+            return values
+        return tuple(
+            [v if a <= v <= b else math.nan for v, a, b in zip(values, lo, hi, strict=True)]
+        )
+
+    def _scaled(self, data: bytes | bytearray) -> tuple[float, ...]:
         single = self._single
         if single is not None:
             raw = single.codec.unpack_from(data, single.byte_offset)
@@ -153,8 +182,30 @@ class SensorCodec:
         self.encode_into(buffer, values)
         return bytes(buffer)
 
+    def invalid_frame(self) -> bytes:
+        """A frame whose every signal is at a raw value outside its [min|max], which
+        decodes to NaN: what a sensor sends for "no valid reading". ValueError naming the
+        signal when its [min|max] leaves no raw value outside it."""
+        buffer = bytearray(self.length)
+        for layout, codec in self._encode_steps:
+            if layout.is_float:
+                codec.pack_into(buffer, layout.byte_offset, math.nan)
+                continue
+            outside = [
+                raw for raw in (layout.raw_max, layout.raw_min)
+                if not layout.minimum <= raw * layout.scale + layout.offset <= layout.maximum
+            ]  # fmt: skip
+            if not outside:
+                raise ValueError(
+                    f"{self.message}: signal {layout.signal!r} has no raw value outside "
+                    f"[{layout.minimum:g}|{layout.maximum:g}]: no invalid frame to send"
+                )
+            codec.pack_into(buffer, layout.byte_offset, int(outside[0]))
+        return bytes(buffer)
+
 
 def _raw(layout: SignalLayout, value: float) -> float | int:
+    value = min(max(value, layout.minimum), layout.maximum)  # NaN passes
     raw = (value - layout.offset) / layout.scale
     if math.isnan(raw):
         return 0
@@ -235,6 +286,8 @@ def signal_layout(field: str, message: Message, signal: Signal, where: str) -> S
         raw_min=raw_min,
         raw_max=raw_max,
         is_float=bool(signal.is_float),
+        minimum=-math.inf if signal.minimum is None else float(signal.minimum),
+        maximum=math.inf if signal.maximum is None else float(signal.maximum),
     )
 
 

@@ -194,8 +194,8 @@ class EmulatedRig:
             lambda: self._reading(role, channel),
             _encoder(codec),
             self._sender(channel),
-            # every signal at its largest raw value (+inf for a float signal)
-            nan_frame=codec.encode([math.inf] * len(codec.fields)),
+            # every signal outside the DBC's [min|max]: decodes to NaN
+            nan_frame=codec.invalid_frame(),
             on_bus_off=self._bus_off_hook(role, channel),
         )
 
