@@ -152,7 +152,9 @@ class Status(msgspec.Struct, frozen=True, kw_only=True):
     """Driver health: `kind` (simulated or can), `health` (ok or fault),
     `newest_sample_age_ms` (age of the oldest device's newest sample), and from servers
     that calibrate, `calibrated` (yes, no, or not needed) and `calibration` (where the
-    offsets came from, or why there are none); a client must accept their absence."""
+    offsets came from, or why there are none), and newer ones the bus's counts
+    `late_frames`, `short_cycles` and `bad_frames` (decimal, "0" without a bus); a
+    client must accept their absence."""
     telemetry_dropped: int
     """Samples the publisher could not keep up with (0 in normal operation)."""
     consoles: int

@@ -223,6 +223,20 @@ class Calibration:
     """ISO 8601 in UTC, e.g. "2026-03-02T10:15:00+00:00"; "as built" for a simulator's."""
 
 
+@dataclass(slots=True)
+class BusCounts:
+    """What a backend counts of its bus since it opened, updated in place by `sync`;
+    always zero for a simulator. The server's status shows them (`drivers`)."""
+
+    late_frames: int = 0
+    """Expected frames not in when their cycle's drain ended (read a cycle late, or
+    never: then the device goes stale)."""
+    short_cycles: int = 0
+    """Cycles whose drain ended with some expected frame still out."""
+    bad_frames: int = 0
+    """Frames of a wrong length or an unexpected ID."""
+
+
 class RigCalibration(Protocol):
     """The capability of a backend whose readings are zeroed by a calibration.
 
@@ -384,6 +398,11 @@ class RigBackend(Protocol):
 
     def now_ns(self) -> int:
         """The clock of the readings' `time_ns`; their age is `now_ns() - time_ns`."""
+        ...
+
+    @property
+    def counts(self) -> BusCounts:
+        """Its bus's counts (one object, updated in place)."""
         ...
 
     def check(self) -> BackendFault | None:

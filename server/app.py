@@ -328,6 +328,7 @@ class ControlServer:
                 "newest_sample_age_ms": f"{age_ms:.1f}",
                 "calibrated": _CALIBRATED[self.calibration[0]],
                 "calibration": self.calibration[1],
+                **self._ring.bus_counts(),
             },
             telemetry_dropped=self._ring.dropped,
             consoles=live,

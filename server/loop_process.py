@@ -25,6 +25,7 @@ import time
 from multiprocessing.connection import Connection
 from types import FrameType
 
+from drivers.interfaces import BusCounts
 from server.clock import deadline_ticks
 from server.realtime import DeadlineClock, RealtimeSetup, configure_realtime
 from server.rig_loop import ParamChange, RigLoop, RigSpec
@@ -64,6 +65,7 @@ def run_loop_process(
     estops = ring.requests(ESTOP_REQUESTS)
     deadmen = ring.requests(DEADMAN_REQUESTS)
     ticks = deadline_ticks(clock, period)
+    counts = loop.backend.counts
     running = True
     try:
         while running:
@@ -77,7 +79,7 @@ def run_loop_process(
             while inbox.poll():
                 running = _handle(loop, inbox.recv(), outbox)
             sample = loop.tick(tick, lateness_s)
-            ring.set_slot(SAMPLE_AGE_NS, int(loop.oldest_sample_age_s * 1e9))
+            _share_counts(ring, loop, counts)
             if loop.applied_changed:
                 ring.write_applied(loop.applied)
                 loop.applied_changed = False
@@ -94,6 +96,12 @@ def run_loop_process(
     finally:
         loop.close()
         ring.close()
+
+
+def _share_counts(ring: TelemetryRing, loop: RigLoop, counts: BusCounts) -> None:
+    """What the status reads of this tick: the oldest sample's age, the bus's counts."""
+    ring.set_slot(SAMPLE_AGE_NS, int(loop.oldest_sample_age_s * 1e9))
+    ring.share_bus_counts(counts.late_frames, counts.short_cycles, counts.bad_frames)
 
 
 def _bring_up(spec: RigSpec, setup: RealtimeSetup, outbox: Connection) -> RigLoop | None:

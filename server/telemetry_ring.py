@@ -34,6 +34,10 @@ ESTOP_REQUESTS = 1
 DEADMAN_REQUESTS = 2
 SAMPLE_AGE_NS = 3
 _CAPACITY = 4
+_BUS_LATE_FRAMES = 5
+_BUS_SHORT_CYCLES = 6
+_BUS_BAD_FRAMES = 7
+"""The backend's `BusCounts`, as the loop last copied them (`share_bus_counts`)."""
 _HEADER_SLOTS = 8
 # float64 slots after the int64 ones: the parameters as the loop applies them (slewed)
 APPLIED_PARAMS: tuple[str, ...] = (
@@ -95,6 +99,22 @@ class TelemetryRing:
 
     def set_slot(self, slot: int, value: int) -> None:
         self.header[slot] = value
+
+    def share_bus_counts(self, late_frames: int, short_cycles: int, bad_frames: int) -> None:
+        """The loop's copy of its backend's `BusCounts`, each tick."""
+        header = self.header
+        header[_BUS_LATE_FRAMES] = late_frames
+        header[_BUS_SHORT_CYCLES] = short_cycles
+        header[_BUS_BAD_FRAMES] = bad_frames
+
+    def bus_counts(self) -> dict[str, str]:
+        """The bus's counts as the status shows them (decimal strings)."""
+        header = self.header
+        return {
+            "late_frames": str(int(header[_BUS_LATE_FRAMES])),
+            "short_cycles": str(int(header[_BUS_SHORT_CYCLES])),
+            "bad_frames": str(int(header[_BUS_BAD_FRAMES])),
+        }
 
     def write_applied(self, values: dict[str, float]) -> None:
         for i, name in enumerate(APPLIED_PARAMS):

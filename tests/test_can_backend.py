@@ -251,6 +251,8 @@ def test_a_silent_node_keeps_its_old_reading_and_time(master: Master) -> None:
     assert devices.ankle_encoder.read().time_ns > old.time_ns
     assert master.backend.cycle.missing == 1
     assert master.backend.check() is None  # the server's stale check reports it
+    counts = master.backend.counts  # each of the 3 cycles lacked the load cell's frame
+    assert (counts.late_frames, counts.short_cycles, counts.bad_frames) == (3, 3, 0)
 
 
 # faults -----------------------------------------------------------------------------------
@@ -375,6 +377,7 @@ def test_too_many_bad_frames_are_a_bus_error(master: Master) -> None:
     master.backend.clear_faults()
     master.cycle()
     assert master.backend.check() is None  # the count starts again
+    assert master.backend.counts.bad_frames == limit + 1  # what the status shows does not
 
 
 # close ------------------------------------------------------------------------------------

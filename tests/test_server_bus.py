@@ -272,6 +272,8 @@ def test_status_reports_state_faults_params_timing_and_health(server: ServerClie
     assert status["drivers"]["kind"] == "simulated"  # type: ignore[index]
     assert status["drivers"]["calibrated"] == "yes"  # type: ignore[index]
     assert status["drivers"]["calibration"] == "as built (simulated)"  # type: ignore[index]
+    for count in ("late_frames", "short_cycles", "bad_frames"):  # no bus: zero
+        assert status["drivers"][count] == "0"  # type: ignore[index]
     assert status["server_version"]
 
 

@@ -26,6 +26,7 @@ from drivers.interfaces import (
     AnkleProsthesisParams,
     BackendFault,
     BowdenActuatorParams,
+    BusCounts,
     ImuSample,
     LegSegments,
     MotorDrive,
@@ -173,6 +174,10 @@ class RecordingBackend:
 
     def now_ns(self) -> int:
         return self.sim.now_ns()
+
+    @property
+    def counts(self) -> BusCounts:
+        return self.sim.counts
 
     def check(self) -> BackendFault | None:
         return self.fault

@@ -42,6 +42,7 @@ from drivers.interfaces import (
     AnkleProsthesisParams,
     BackendFault,
     BowdenActuatorParams,
+    BusCounts,
     LegSegments,
     RigDevices,
 )
@@ -79,6 +80,7 @@ class CanBackend:
         self._cycle: CanCycle | None = None
         self._bringup: DriveBringUp | None = None
         self._first_sync = True
+        self._counts = BusCounts()
 
     # the lifecycle ------------------------------------------------------------------------
 
@@ -98,7 +100,9 @@ class CanBackend:
                     "open",
                     f"{channel.interface} channel {channel.channel!r}: {error}",
                 ) from error
-            self._channels[name] = CanChannel(channel, bus, self._latch, master.max_bad_frames)
+            self._channels[name] = CanChannel(
+                channel, bus, self._latch, master.max_bad_frames, self._counts
+            )
         self._build(codecs)
         self._stage = _Stage.OPEN
 
@@ -150,9 +154,17 @@ class CanBackend:
             cycle.sync(t_s, FIRST_FRAMES_DRAIN_NS)
             return
         cycle.sync(t_s)
+        if missing := cycle.missing:
+            counts = self._counts
+            counts.short_cycles += 1
+            counts.late_frames += missing
 
     def now_ns(self) -> int:
         return time.monotonic_ns()
+
+    @property
+    def counts(self) -> BusCounts:
+        return self._counts
 
     def check(self) -> BackendFault | None:
         return self._latch.fault

@@ -13,7 +13,7 @@ from __future__ import annotations
 import can
 
 from drivers.can.config import ChannelConfig
-from drivers.interfaces import BackendFault
+from drivers.interfaces import BackendFault, BusCounts
 
 DRIVE_FAULT = "drive_fault"
 BUS_ERROR = "bus_error"
@@ -39,10 +39,15 @@ class FaultLatch:
 class CanChannel:
     """A configured channel's bus, its bad-frame count and a send that cannot block."""
 
-    __slots__ = ("_latch", "bad_frames", "bus", "config", "max_bad_frames", "name")
+    __slots__ = ("_counts", "_latch", "bad_frames", "bus", "config", "max_bad_frames", "name")
 
     def __init__(
-        self, config: ChannelConfig, bus: can.BusABC, latch: FaultLatch, max_bad_frames: int
+        self,
+        config: ChannelConfig,
+        bus: can.BusABC,
+        latch: FaultLatch,
+        max_bad_frames: int,
+        counts: BusCounts | None = None,
     ) -> None:
         self.config = config
         self.name = config.name
@@ -51,6 +56,8 @@ class CanChannel:
         """Frames of a wrong length or an unexpected ID since the last reset."""
         self.max_bad_frames = max_bad_frames
         self._latch = latch
+        self._counts = BusCounts() if counts is None else counts
+        """The backend's, which a reset does not clear."""
 
     def send(self, msg: can.Message, what: str) -> bool:
         """Put `msg` on the wire now; False (and "bus_error" latched) if the bus refused.
@@ -65,6 +72,7 @@ class CanChannel:
     def bad_frame(self, why: str) -> None:
         """Count one malformed or unexpected frame; past `max_bad_frames` it is a fault."""
         self.bad_frames += 1
+        self._counts.bad_frames += 1
         if self.bad_frames > self.max_bad_frames:
             self._latch.latch(
                 BUS_ERROR,

@@ -24,6 +24,7 @@ from drivers.interfaces import (
     AnkleProsthesisParams,
     BackendFault,
     BowdenActuatorParams,
+    BusCounts,
     Calibration,
     CalibrationOffsets,
     LegSegments,
@@ -58,6 +59,7 @@ class SimulatedBackend:
         self._rig: SimulatedRig | None = None
         self._faulty: FaultyDevices | None = None
         self._calibration = SimCalibration(self)
+        self._counts = BusCounts()
 
     # the lifecycle ------------------------------------------------------------------------
 
@@ -83,6 +85,11 @@ class SimulatedBackend:
 
     def now_ns(self) -> int:
         return self.rig.time_ns
+
+    @property
+    def counts(self) -> BusCounts:
+        """No bus: always zero."""
+        return self._counts
 
     def check(self) -> BackendFault | None:
         """The simulator's faults all show in its readings (drivers/sim/faults.py)."""
