@@ -180,6 +180,18 @@ def emulator_stalls(emulator: EmulatorProcess) -> list[tuple[float, float]]:
     ]
 
 
+SERVER_STALL_S = 0.002
+"""Ticks of the server this far apart (two periods) are a stall of the server."""
+
+
+def server_stalls(samples: list[dict[str, object]]) -> list[tuple[float, float]]:
+    """(monotonic end, length in s) of each gap between the wake-ups of consecutive
+    ticks (`tick_monotonic_ns` of their telemetry) longer than `SERVER_STALL_S`."""
+    ordered = sorted(samples, key=lambda s: int(str(s["seq"])))
+    wakes = [int(str(s["tick_monotonic_ns"])) * 1e-9 for s in ordered]
+    return [(b, b - a) for a, b in itertools.pairwise(wakes) if b - a > SERVER_STALL_S]
+
+
 def read_log(files: RigFiles) -> list[can.Message]:
     """Every frame of the emulator's candump log (write it whole first: stop it)."""
     return list(can.LogReader(files.log))

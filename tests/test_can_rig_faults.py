@@ -24,13 +24,13 @@ and then not scheduled for milliseconds; it reports each such stall (`stalled 4.
 monotonic ...`, drivers/can/emulator/runner.py), and the server's ticks show its own.
 A drill whose window (from 50 ms before the effect to 5 ms after the latch, or before
 the first fault when that is another) holds a stall of either measures the machine, not
-the rig: it is void, said so in the output, and run again, up to `ATTEMPTS` times. A
-fault that no stall explains fails the test.
+the rig: it is void, said so in the output, and run again, up to `ATTEMPTS` times; when
+every attempt is void the test is skipped with the stalls it measured (the machine could
+not run it). A fault that no stall explains fails the test.
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +46,7 @@ from tests.can_rig_processes import (
     rig_files,
     running_emulator,
     running_rig_server,
+    server_stalls,
     start_walking,
 )
 from tests.process_helpers import wait_until
@@ -62,8 +63,6 @@ ATTEMPTS = 3
 BEFORE_EFFECT_S = 0.050
 """How far before the effect a stall voids a drill: the node's last frames and the
 server's view of them come before the effect."""
-SERVER_STALL_S = 0.002
-"""Ticks of the server this far apart (twice the period) are a stall of the server."""
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -88,6 +87,8 @@ class Drill:
     """Every telemetry sample, by seq."""
     stalls: list[tuple[float, float]]
     """(monotonic end, length in s) of each stall the emulator reported."""
+    drivers: dict[str, str]
+    """The `drivers` of the first status published after the fault."""
 
     def void_because(self, latched: str) -> str | None:
         """Why this drill measures the machine rather than the rig, if it does."""
@@ -101,11 +102,10 @@ class Drill:
             for at_s, length_s in self.stalls
             if at_s >= start_s and at_s - length_s <= end_s
         ]
-        wakes = [int(str(s["tick_monotonic_ns"])) * 1e-9 for s in self.ticks]
         found += [
-            f"the server's ticks were {(b - a) * 1e3:.1f} ms apart at {b:.6f}"
-            for a, b in itertools.pairwise(wakes)
-            if b - a > SERVER_STALL_S and b >= start_s and a <= end_s
+            f"the server's ticks were {length_s * 1e3:.1f} ms apart, ending at {at_s:.6f}"
+            for at_s, length_s in server_stalls(self.ticks)
+            if at_s >= start_s and at_s - length_s <= end_s
         ]
         if not found:
             return None
@@ -128,6 +128,13 @@ def _drill(fault: str, tmp_path: Path) -> Drill:
         seq = int(str(faults[0]["seq"]))
         wait_until(lambda: any(s["seq"] == seq for s in rig.samples()), TIMEOUT_S, "its tick")
         ticks = sorted(rig.samples(), key=lambda s: int(str(s["seq"])))
+        wait_until(
+            lambda: any(int(str(s["seq"])) > seq for s in rig.status.snapshot()),
+            TIMEOUT_S,
+            "a status after the fault",
+        )
+        drivers = rig.status.snapshot()[-1]["drivers"]
+        assert isinstance(drivers, dict)
     by_seq = {s["seq"]: s for s in ticks}
     (record,) = json.loads(files.sidecar.read_text(encoding="utf-8"))["faults"]
     stalls = emulator_stalls(emulator)
@@ -138,6 +145,7 @@ def _drill(fault: str, tmp_path: Path) -> Drill:
         float(record["effect_monotonic_s"]),
         ticks,
         stalls,
+        drivers,
     )
 
 
@@ -163,7 +171,7 @@ def test_a_fault_mid_walk_latches_in_time_and_zeroes_the_torque(
         voided.append(why)
         print(f"{fault}: attempt {attempt + 1} void: {why}")
     else:
-        pytest.fail(f"every attempt measured the machine's stalls: {voided}")
+        pytest.skip(f"the machine stalled in every attempt, nothing measured: {voided}")
     faults, effect_s, latch_s = drill.faults, drill.effect_s, drill.latch_s
     assert str(faults[0]["detail"]).startswith(latched), faults
     assert len(faults) == 1 or fault.endswith(("emcy", "bus-off")), faults  # one fault only
@@ -173,6 +181,9 @@ def test_a_fault_mid_walk_latches_in_time_and_zeroes_the_torque(
     # the tick that found it may have woken just before the effect (its SYNC's answers
     # came after), never a whole cycle before
     assert -0.001 < latch_s - effect_s <= LATCH_WITHIN_S
+    if fault.endswith(":silent"):  # the status counts each cycle that lacked its frame
+        assert int(drill.drivers["late_frames"]) >= 3, drill.drivers
+        assert int(drill.drivers["short_cycles"]) >= 3, drill.drivers
 
     frames = read_log(drill.files)
     torques = [
