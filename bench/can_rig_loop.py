@@ -76,6 +76,8 @@ class ServerWatch:
     sample_age_ms: tuple[float, ...]
     """The statuses' `drivers.newest_sample_age_ms`, one per status."""
     telemetry_dropped: int
+    bus_counts: tuple[int, int, int] = (0, 0, 0)
+    """The last status's `drivers` late_frames, short_cycles, bad_frames."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -269,6 +271,11 @@ def _watch(argv: list[str], port: int, rig: str, log: Path, phase_s: float) -> S
         faults=tuple(events.faults),
         sample_age_ms=tuple(ages),
         telemetry_dropped=last.telemetry_dropped,
+        bus_counts=(
+            int(last.drivers.get("late_frames", "0")),
+            int(last.drivers.get("short_cycles", "0")),
+            int(last.drivers.get("bad_frames", "0")),
+        ),
     )
 
 

@@ -249,6 +249,7 @@ def _loop_lines(r: CanRigResult) -> list[str]:
     found += disturbances("the simulated run", sim.background, 2 * phase)
     found += disturbances("the floor run", loop.floor_background, 2 * phase)
     delta = can.server.whole.compute_p99_us - sim.server.whole.compute_p99_us
+    late, short, bad = can.server.bus_counts
     floor_row = _timing_row(
         "machine floor: the loop's clock with no work",
         LoopTiming(
@@ -292,9 +293,10 @@ def _loop_lines(r: CanRigResult) -> list[str]:
         f"answers alone take {slowest.sync_to_answers_us():.0f}-"
         f"{slowest.sync_to_answers_us(True):.0f} µs of wire after SYNC (the bus-load table), "
         "so there too the CAN tick waits for about half of its millisecond. "
-        "The server's status exposes no counts of the backend's own (frames missing per "
-        "cycle, bad frames): a missing frame shows only as the sample age above and, past "
-        "5 ms, as `stale_sensor`; the backend's counts are those of the cycle's run above. "
+        f"At the end the CAN server's status (`drivers`) counted {late} frames not in by "
+        f"the end of their cycle's drain, in {short} of its {can.server.whole.ticks:,} "
+        f"cycles, and {bad} bad frames; a late frame is read a cycle later, and a device "
+        "that gives none in 5 ticks is `stale_sensor`. "
         f"Load average {', '.join(f'{x:.2f}' for x in loop.load_before)} at the start, "
         f"{', '.join(f'{x:.2f}' for x in loop.load_after)} at the end. " + _quiet(found),
     ]

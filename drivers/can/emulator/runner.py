@@ -400,7 +400,8 @@ class Emulator:
         summary = self.stats.summary()
         if self.stalls:
             summary += (
-                f"; {self.stalls} stalls of more than {STALL_REPORT_S * 1e3:g} ms, "
+                f"; {self.stalls} stall{'' if self.stalls == 1 else 's'} of more than "
+                f"{STALL_REPORT_S * 1e3:g} ms, "
                 f"the longest {self.longest_stall_s * 1e3:.1f} ms"
             )
         cost = ""
