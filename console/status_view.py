@@ -149,10 +149,25 @@ def details_markdown(
             f"**Rig** {status.rig} · server {status.server_version} · "
             f"{status.realtime.get('scheduler', '?')}"
         )
+        lines.append(drivers_line(status.drivers))
     if status is not None or recorder is not None:
         lines.append(recorder_line(recorder))
     waiting = f"waiting for the server of rig **{rig}**…" if rig else "waiting for the server…"
     return "  \n".join(lines) or waiting
+
+
+def drivers_line(drivers: dict[str, str]) -> str:
+    """The drivers' kind and health, the newest sample's age and, on a bus, its counts."""
+    line = (
+        f"**Drivers** {drivers.get('kind', '?')} · {drivers.get('health', '?')} · "
+        f"newest sample {drivers.get('newest_sample_age_ms', '?')} ms old"
+    )
+    if drivers.get("kind") not in (None, "simulated") and "late_frames" in drivers:
+        line += (
+            f" · {drivers['late_frames']} late frames in {drivers.get('short_cycles', '?')} "
+            f"cycles · {drivers.get('bad_frames', '?')} bad frames"
+        )
+    return line
 
 
 def events_markdown(events: list[Event]) -> str:
