@@ -3,7 +3,7 @@
     python -m bench.can_rig [--quick]
 
 Three parts, one after another: the bus load per channel of examples/rig-emulated.toml
-(arithmetic, bench/can_load.py), the CAN backend's whole cycle against `biartic
+(arithmetic, drivers/can/bus_load.py), the CAN backend's whole cycle against `biartic
 emulate` (bench/can_backend_cycle.py, 20 s), and the server's loop on the emulated rig
 beside the simulated one and the machine's floor (bench/can_rig_loop.py, about 3.5
 minutes; `--quick`: seconds). Run alone it rewrites only its own section of
@@ -21,9 +21,9 @@ from pathlib import Path
 
 from bench import can_backend_cycle, can_rig_loop
 from bench.can_backend_cycle import BackendCycleResult
-from bench.can_load import ChannelLoad, channel_loads, one_bus
 from bench.can_rig_loop import CanRigLoopResult
 from bench.emulated_rig import EXAMPLE, read_can_config
+from drivers.can.bus_load import ChannelLoad, channel_loads, one_bus
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,15 +8,15 @@ from __future__ import annotations
 
 import statistics
 
-from bench import can_load
 from bench.background import Background
 from bench.can_backend_cycle import PERIOD_S, BackendCycleResult
-from bench.can_load import frame_bits
 from bench.can_rig import CanRigResult
 from bench.can_rig_loop import RigRun
 from bench.report_realtime import QUIET_SHARE
 from bench.stats import Percentiles
 from contract.messages import LoopTiming
+from drivers.can import bus_load
+from drivers.can.bus_load import frame_bits
 
 HEADING = "## 8. The CAN rig"
 FRAME_KINDS = (
@@ -54,14 +54,14 @@ def _load_lines(r: CanRigResult) -> list[str]:
     return [
         "### Bus load per channel",
         "",
-        f"What {r.config.name} puts on each channel per 1 ms cycle (bench/can_load.py): "
+        f"What {r.config.name} puts on each channel per 1 ms cycle (drivers/can/bus_load.py): "
         "SYNC on every channel; per drive RPDO1 (4 bytes), TPDO1 (6) and TPDO2 (8); one "
         "frame per sensor node, of its DBC message's length; heartbeats of one byte "
         "(the master's on the drives' channel, each drive's) amortised over their "
         "periods; no EMCY and no SDO, as in normal operation. A CAN 2.0A frame of n data "
-        f"bytes is {can_load.STANDARD_FIXED_BITS} + 8 n bits from SOF to EOF plus "
-        f"{can_load.INTERFRAME_BITS} of interframe space; stuffing adds none (nominal) to "
-        f"floor(({can_load.STANDARD_STUFFED_BITS} + 8 n - 1) / 4) bits (worst case). At "
+        f"bytes is {bus_load.STANDARD_FIXED_BITS} + 8 n bits from SOF to EOF plus "
+        f"{bus_load.INTERFRAME_BITS} of interframe space; stuffing adds none (nominal) to "
+        f"floor(({bus_load.STANDARD_STUFFED_BITS} + 8 n - 1) / 4) bits (worst case). At "
         "1 Mbit/s a bit is 1 µs:",
         "",
         "| frame | data bytes | bits, nominal | bits, worst case | µs at 1 Mbit/s |",

@@ -20,6 +20,7 @@ import pytest
 from drivers.backends import SimSettings, open_backend
 from drivers.can.backend import CanBackend
 from drivers.can.bringup import BringUpError, DriveBringUpError
+from drivers.can.config import CanConfigError
 from drivers.can.emulator.drive_states import DriveState
 from drivers.can.emulator.node_faults import NodeFault
 from drivers.can.error_frames import ControllerStatus, ErrorClass, error_data
@@ -154,6 +155,17 @@ def test_a_channel_that_cannot_open_is_named(rig: EmulatedCanRig) -> None:
     backend = CanBackend(dataclasses.replace(rig.config, channels=channels))
     with pytest.raises(BringUpError, match=r"can\.channels\.sensors: open: no-such-interface"):
         backend.open()
+
+
+def test_a_drain_budget_shorter_than_the_answers_is_refused_before_any_bus_opens(
+    rig: EmulatedCanRig,
+) -> None:
+    master = dataclasses.replace(rig.config.master, drain_budget_us=300)
+    backend = CanBackend(dataclasses.replace(rig.config, master=master))
+    with pytest.raises(CanConfigError, match=r"can\.master\.drain_budget_us: 300 us is shorter"):
+        backend.open()
+    assert rig.syncs == 0  # nothing reached the bus
+    assert rig.drives["ankle_drive"].state is not DriveState.OPERATION_ENABLED
 
 
 # the cycle --------------------------------------------------------------------------------

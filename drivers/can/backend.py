@@ -31,6 +31,7 @@ import can
 
 from drivers.calibration_file import CalibrationFile
 from drivers.can.bringup import BringUpError, DriveBringUp
+from drivers.can.bus_load import check_cycle
 from drivers.can.calibration import CanCalibration
 from drivers.can.channel import CanChannel, FaultLatch
 from drivers.can.config import CanConfig
@@ -87,6 +88,7 @@ class CanBackend:
     def open(self) -> None:
         self._require(_Stage.CREATED, "open")
         codecs = load_sensor_codecs(self.config)
+        check_cycle(self.config, codecs)  # before any bus is opened
         master = self.config.master
         for name, channel in self.config.channels.items():
             try:

@@ -1,4 +1,5 @@
-"""The bus-load arithmetic of bench/can_load.py against frame lengths counted by hand.
+"""The bus-load arithmetic of drivers/can/bus_load.py against frame lengths counted by hand,
+and its start-up check of a config's cycle.
 
 A CAN 2.0A data frame, field by field: SOF 1, identifier 11, RTR 1, IDE 1, r0 1, DLC 4,
 data 8 n, CRC 15, CRC delimiter 1, ACK slot 1, ACK delimiter 1, EOF 7; interframe space
@@ -10,11 +11,12 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from bench.can_load import channel_loads, frame_bits, one_bus
-from drivers.can.config import load_can_config
+from drivers.can.bus_load import channel_loads, check_cycle, frame_bits, one_bus
+from drivers.can.config import CanConfigError, load_can_config
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "rig-emulated.toml"
 
@@ -61,3 +63,33 @@ def test_the_example_rig_needs_its_two_channels() -> None:
     assert drives.share(worst_case=True) < 1.0
     assert sensors.share(worst_case=True) < 1.0
     assert both.share(worst_case=True) > 1.0
+
+
+def _example_table() -> dict[str, Any]:
+    table = tomllib.loads(EXAMPLE.read_text(encoding="utf-8"))["can"]
+    assert isinstance(table, dict)
+    return table
+
+
+def test_the_example_rigs_cycle_passes_the_start_up_check() -> None:
+    check_cycle(load_can_config(_example_table(), EXAMPLE.parent))
+
+
+def test_sensors_on_the_drives_channel_are_refused_naming_the_budget() -> None:
+    """On one bus the answers take 791 us after SYNC, more than the 500 us budget."""
+    table = _example_table()
+    table["sensors"]["channel"] = "drives"
+    del table["channels"]["sensors"]
+    config = load_can_config(table, EXAMPLE.parent)
+    with pytest.raises(CanConfigError, match=r"can.master.drain_budget_us: 500 us is shorter") as e:
+        check_cycle(config)
+    assert "channel 'drives'" in str(e.value)
+    table["master"]["drain_budget_us"] = 850  # the lab's choice: it fits without stuffing
+    check_cycle(load_can_config(table, EXAMPLE.parent))
+
+
+def test_a_channel_too_slow_for_its_cycle_is_refused_naming_it() -> None:
+    table = _example_table()
+    table["channels"]["drives"]["bitrate"] = 500_000
+    with pytest.raises(CanConfigError, match=r"can.channels.drives: its cycle's 7.3 frames take"):
+        check_cycle(load_can_config(table, EXAMPLE.parent))

@@ -18,16 +18,24 @@ end of the CRC, 34 + 8 n bits: nominal counts none, worst case the most that reg
 hold, floor((34 + 8 n - 1) / 4) (Davis et al. 2007, "Controller Area Network (CAN)
 schedulability analysis: refuted, revisited and revised", eq. 4). The one-bus
 alternative puts every channel's frames on one bus with one SYNC and one master
-heartbeat. Dataflow position: none; docs/hardware.md and BENCHMARKS.md §8 quote it.
+heartbeat.
+
+`check_cycle` refuses, when the backend opens, a config whose cycle cannot work: a
+channel whose frames take more than the cycle's bits even without stuffing, or a
+`can.master.drain_budget_us` shorter than a channel's answers take on the wire, without
+stuffing, after SYNC (every cycle would end with frames still out).
+Dataflow position: start-up (CanBackend.open); docs/hardware.md and BENCHMARKS.md §8
+quote it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
-from drivers.can.config import CanConfig
+from drivers.can.config import CanConfig, CanConfigError
 from drivers.can.pdo import RPDO1, TPDO1, TPDO2
-from drivers.can.sensor_codecs import load_sensor_codecs
+from drivers.can.sensor_codecs import SensorCodec, load_sensor_codecs
 
 CYCLE_S = 0.001
 INTERFRAME_BITS = 3
@@ -105,8 +113,11 @@ def _sync() -> CycleFrame:
     return CycleFrame("SYNC", SYNC_BYTES, 1.0)
 
 
-def channel_loads(config: CanConfig) -> list[ChannelLoad]:
-    """Every configured channel's frames per cycle, as the backend puts them there."""
+def channel_loads(
+    config: CanConfig, codecs: Mapping[str, SensorCodec] | None = None
+) -> list[ChannelLoad]:
+    """Every configured channel's frames per cycle, as the backend puts them there;
+    `codecs`: the sensors' (default: compiled from the config's DBC)."""
     cycle_ms = CYCLE_S * 1e3
     frames: dict[str, list[CycleFrame]] = {name: [_sync()] for name in config.channels}
     master_period_ms = config.master.heartbeat_period_ms
@@ -124,7 +135,7 @@ def channel_loads(config: CanConfig) -> list[ChannelLoad]:
                 f"heartbeat of {drive.name}", HEARTBEAT_BYTES, cycle_ms / drive.heartbeat_period_ms
             )
         )
-    for role, codec in load_sensor_codecs(config).items():
+    for role, codec in (load_sensor_codecs(config) if codecs is None else codecs).items():
         frames[config.sensor_channel].append(
             CycleFrame(
                 f"{codec.message} of {role}",
@@ -156,3 +167,28 @@ def one_bus(loads: list[ChannelLoad], bitrate: int | None = None) -> ChannelLoad
             merged.append(frame)
     rate = bitrate if bitrate is not None else min(load.bitrate for load in loads)
     return ChannelLoad("one bus", rate, tuple(merged))
+
+
+def check_cycle(config: CanConfig, codecs: Mapping[str, SensorCodec] | None = None) -> None:
+    """CanConfigError naming the field when a channel cannot carry its 1 ms cycle, or the
+    drain's budget is shorter than a channel's answers take after SYNC (both nominal:
+    with stuffing they take longer still)."""
+    budget_us = config.master.drain_budget_us
+    for load in channel_loads(config, codecs):
+        bits, capacity = load.bits(), load.capacity_bits
+        if bits > capacity:
+            raise CanConfigError(
+                f"can.channels.{load.name}",
+                f"its cycle's {load.frames_per_cycle():.1f} frames take {bits:.0f} bits, "
+                f"more than the {capacity:.0f} a {CYCLE_S * 1e3:g} ms cycle carries at "
+                f"{load.bitrate} bit/s even without stuffing: raise the bitrate or put "
+                "the drives and the sensors on channels of their own",
+            )
+        answers_us = load.sync_to_answers_us()
+        if budget_us < answers_us:
+            raise CanConfigError(
+                "can.master.drain_budget_us",
+                f"{budget_us} us is shorter than the {answers_us:.0f} us that SYNC and the "
+                f"answers on channel {load.name!r} take on the wire at {load.bitrate} "
+                "bit/s without stuffing: every cycle would end with frames still out",
+            )
