@@ -134,8 +134,9 @@ class RigLoop:
         emit: Callable[[Event], None],
         backend: RigBackend | None = None,
     ) -> None:
-        """Brings the backend up (open, configure, calibrate, enable) unless it is
-        given already running; `backend` None: the one `spec.drivers` names."""
+        """Brings the backend up (open, configure, calibrate, then enable as the last
+        step, once the controllers are built) unless it is given already running;
+        `backend` None: the one `spec.drivers` names."""
         self.spec = spec
         self._emit = emit
         p = spec.params
@@ -150,7 +151,13 @@ class RigLoop:
                 period_s=spec.period_s,
             )
             backend = open_backend(spec.drivers, settings, curves, spec.can, spec.calibration_file)
-            bring_up(backend)
+            # the drives are enabled last: from then on they want the loop's heartbeat
+            # (a CAN drive's consumer times out in 50 ms), and the controllers' designs
+            # can take seconds on a cold cache
+            bring_up(backend, enable=False)
+            enable_when_built = True
+        else:
+            enable_when_built = False
         self.backend = backend
         self.designs = DesignCache(spec.design_cache)
         self.stack = ControlStack(
@@ -196,6 +203,8 @@ class RigLoop:
             spec.period_s,
             lambda detail, who: self._event("calibration", detail, who=who),
         )
+        if enable_when_built:
+            backend.enable()
 
     # commands ---------------------------------------------------------------------------
 
@@ -472,13 +481,14 @@ class RigLoop:
         )
 
 
-def bring_up(backend: RigBackend) -> None:
-    """Open, configure, calibrate and enable: outside the tick, each step may take its
-    time and fails with an error naming the device and the step."""
+def bring_up(backend: RigBackend, *, enable: bool = True) -> None:
+    """Open, configure, calibrate and (unless told not to) enable: outside the tick,
+    each step may take its time and fails with an error naming the device and the step."""
     backend.open()
     backend.configure()
     backend.calibrate()
-    backend.enable()
+    if enable:
+        backend.enable()
 
 
 def _empty_sample(tick: Tick, kappa: float) -> TelemetrySample:

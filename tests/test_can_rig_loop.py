@@ -12,6 +12,7 @@ from __future__ import annotations
 import pickle
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -19,11 +20,13 @@ from contract.messages import Event, TelemetrySample
 from contract.states import RigState
 from drivers.can.backend import CanBackend
 from drivers.can.bringup import DriveBringUpError
+from drivers.can.emulator.drive_states import DriveState
 from drivers.can.emulator.node_faults import NodeFault
 from server.clock import Tick
 from server.rig_config import RigConfigError, load_rig_config
 from server.rig_loop import RigLoop, RigSpec
 from server.safety import SafetyLimits
+from server.stack import ControlStack
 from tests.can_wire import EXAMPLE, EmulatedCanRig, register_wire, wire_config
 
 PERIOD_S = 0.001
@@ -205,3 +208,25 @@ def test_the_wearers_segments_come_from_the_can_table(tmp_path: Path) -> None:
     assert spec.can is not None
     segments = CanBackend(spec.can).segments
     assert (segments.thigh_length_m, segments.shank_length_m) == (0.5, 0.41)
+
+
+def test_the_drives_are_enabled_only_once_the_controllers_are_built(
+    rig: EmulatedCanRig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """From `enable` on, the drives want the loop's heartbeat within 50 ms; the designs
+    of a cold cache take seconds, so they come first."""
+    seen: list[DriveState] = []
+
+    def build(*args: Any, **kwargs: Any) -> ControlStack:
+        seen.append(rig.drives["ankle_drive"].state)
+        return ControlStack(*args, **kwargs)
+
+    monkeypatch.setattr("server.rig_loop.ControlStack", build)
+    spec = RigSpec(drivers="can", can=rig.config, realtime=False)
+    loop = RigLoop(spec, lambda _event: None)
+    try:
+        assert seen, "no controllers built"
+        assert DriveState.OPERATION_ENABLED not in seen, seen
+        assert rig.drives["ankle_drive"].state is DriveState.OPERATION_ENABLED
+    finally:
+        loop.close()

@@ -150,8 +150,8 @@ class CanBackend:
             raise RuntimeError(f"the CAN rig is {self._stage.name.lower()}: enable it first")
         if self._first_sync:
             # bring-up's readings are as old as the loop's way from `enable` to its first
-            # tick (the controllers are built in between): this tick, idle, waits for
-            # its frames as bring-up did, or it would find them stale
+            # tick (the loop process's start; RigLoop builds the controllers before it
+            # enables): this tick, idle, waits for its frames as bring-up did
             self._first_sync = False
             cycle.sync(t_s, FIRST_FRAMES_DRAIN_NS)
             return
