@@ -101,6 +101,9 @@ class Console:
         self.leg = LegScene(self.server.scene, self.description.geometry)
         self.operators: dict[int, Operator] = {}
         self._lock = threading.Lock()
+        self._showing = threading.Lock()
+        """One `_show_operator` at a time: viser's folders take one `with` at a time, and
+        a granted browser's first showing (its client's thread) meets the refresh loop's."""
         self._switch_lock = threading.Lock()
         self.estop_requested = False
         self._estop_wake = threading.Event()
@@ -280,12 +283,13 @@ class Console:
     def _show_operator(
         self, operator: Operator, status: Status | None, recorder: RecorderStatus | None
     ) -> None:
-        operator.picker.show(rig_choices(self.live_rigs.names(), self.rig.rig), self.rig.rig)
-        operator.replay.show(None if status is None else status.replay)
-        if status is not None:
-            operator.controls.show_live(status.replay is None)
-            operator.controls.show_server_values(status)
-        operator.controls.show_recorder(recorder)
+        with self._showing:
+            operator.picker.show(rig_choices(self.live_rigs.names(), self.rig.rig), self.rig.rig)
+            operator.replay.show(None if status is None else status.replay)
+            if status is not None:
+                operator.controls.show_live(status.replay is None)
+                operator.controls.show_server_values(status)
+            operator.controls.show_recorder(recorder)
 
     def stop(self) -> None:
         self._stop.set()
