@@ -11,8 +11,9 @@ commands to per mille of the rated current and the readings to the DBC's resolut
 
 A walk whose stale node a stall explains, of the emulator (it reports each, as
 test_can_rig_faults.py says) or of the server (a gap in its ticks), measured the
-machine: it is void, said so, and walked again once (skipped, with the stalls, when
-both are). Any other fault fails the test.
+machine: it is void, said so, and walked again, up to three times (skipped, with the
+stalls, when all are). The stale limit is 20 ms here (`STALE_AFTER_S`). Any other fault
+fails the test.
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ from tests.process_helpers import stop_process, wait_until
 pytestmark = [pytest.mark.timeout(300), pytest.mark.rig_timing]
 
 WALK_S = 25.0
+STALE_AFTER_S = 0.020
+"""What the walk shows is tracking, not the stale limit (the fault drills' part, at
+3 ms): in 25 s on this VM the emulator is often not run for more than the default 5 ms,
+and 20 ms rides out most of those stalls."""
 CONDITION = {"speed": 1.0, "kappa": 0.3, "stiffness": 4.0, "mass": 85.0, "seed": 1}
 HEAD = f"""[params]
 kappa = {CONDITION["kappa"]}
@@ -56,8 +61,11 @@ user_mass_kg = {CONDITION["mass"]}
 [sim]
 seed = {CONDITION["seed"]}
 mismatch = 0.0
+
+[safety]
+stale_after_s = {STALE_AFTER_S}
 """
-ATTEMPTS = 2
+ATTEMPTS = 3
 STALL_WINDOW_S = 0.050
 """A stale node latched this close to a stall of the emulator or the server is the
 stall's."""
