@@ -335,6 +335,12 @@ class SimulationControls(Protocol):
 
     def truth(self) -> SimulationTruth: ...
 
+    def plant_truth(self) -> dict[str, dict[str, float]]:
+        """The simulated plant's true device parameters (the nominal ones, perturbed by
+        any mismatch): tables `ankle` and `bowden` keyed by the field names of
+        drivers/params/, in their SI units; for comparing an identification with."""
+        ...
+
 
 class RigBackend(Protocol):
     """One rig's devices and their lifecycle: the server's only way to the hardware.

@@ -139,6 +139,9 @@ class SimulationResult:
     reference_source: str
     designs: dict[str, dict[str, object]]
     """The ankle's and the Bowden cable's controller design, as run."""
+    plant_truth: dict[str, dict[str, float]]
+    """The simulated plant's true device parameters (`SimulationControls.plant_truth`):
+    what the controllers, designed from the nominal ones, actually drove."""
     toe_off_phase: float
     """The normative toe-off at the run's gait speed: where the metrics' swing starts, as in
     a report of a recording of the run, which carries it."""
@@ -152,6 +155,7 @@ class SimulationResult:
             "wall_time_s": self.wall_time_s,
             "reference_source": self.reference_source,
             "designs": self.designs,
+            "plant_truth": self.plant_truth,
         }
 
 
@@ -235,6 +239,7 @@ def run_simulation(
                 report(tick.seq / clock.ticks)
                 next_report += ticks_per_report
         wall_time_s = time.perf_counter() - start_s
+        plant_truth = walk.simulation.plant_truth()
     report(1.0)
     columns = columns_from_samples(samples)
     truth_columns = _truth_columns(truth)
@@ -253,6 +258,7 @@ def run_simulation(
             "bowden": design_dict(walk.stack.bowden_controller),
         },
         toe_off_phase=toe_off,
+        plant_truth=plant_truth,
     )
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -15,7 +16,11 @@ import pytest
 
 from biartic.cli import main
 from biartic.commands.simulate import Progress
-from server.normative import ankle_reference
+from drivers.backends import SimSettings
+from drivers.params.ankle_prosthesis import AnkleProsthesisParams
+from drivers.params.bowden_actuator import BowdenActuatorParams
+from drivers.sim.backend import SimulatedBackend
+from server.normative import ankle_reference, normative_curves
 from server.simulate import SimulationConfig, SimulationConfigError
 
 SIMULATE_KEYS = (
@@ -89,6 +94,28 @@ def test_simulate_json_is_one_object_with_every_key(capsys: pytest.CaptureFixtur
     assert len(out["phase_bins"]) == 10
     assert "simulating: 100 %" in captured.err  # progress on stderr, a line per step
     assert "simulating" not in captured.out
+
+
+def test_simulate_json_gives_the_plant_truth_the_servers_simulator_has_too(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """`plant_truth`: the perturbed plant, the same for the same mismatch and seed in
+    `biartic simulate` and in a server's simulated backend (RIG.toml `[sim]`)."""
+    assert main(["simulate", "--duration", "1", "--mismatch", "0.2", "--seed", "7", "--json"]) == 0
+    truth = json.loads(capsys.readouterr().out)["plant_truth"]
+    ankle, bowden = AnkleProsthesisParams(), BowdenActuatorParams()
+    assert set(truth) == {"ankle", "bowden"}
+    assert set(truth["ankle"]) == {f.name for f in dataclasses.fields(ankle)}
+    assert set(truth["bowden"]) == {f.name for f in dataclasses.fields(bowden)}
+    for table, nominal in (("ankle", ankle), ("bowden", bowden)):
+        for name in ("motor_inertia_kg_m2", "motor_viscous_Nm_s_per_rad", "motor_coulomb_Nm",
+                     "torque_constant_Nm_per_A"):  # fmt: skip
+            ratio = truth[table][name] / getattr(nominal, name)
+            assert 0.8 <= ratio <= 1.2, (table, name, ratio)
+            assert ratio != 1.0, (table, name)  # perturbed
+    assert truth["ankle"]["gear_ratio_rad_per_rad"] == ankle.gear_ratio_rad_per_rad  # CAD: exact
+    with SimulatedBackend(SimSettings(seed=7, mismatch=0.2), normative_curves(1.0)) as backend:
+        assert backend.plant_truth() == truth
 
 
 def test_simulate_report_has_strides_summary_and_phase_table(

@@ -177,6 +177,10 @@ class SimulatedBackend:
     def hold_reference_pose(self, hold: bool) -> None:
         self.rig.hold_reference_pose(hold)
 
+    def plant_truth(self) -> dict[str, dict[str, float]]:
+        true = self.rig.true_params
+        return {"ankle": _numbers(true.ankle), "bowden": _numbers(true.bowden)}
+
     def truth(self) -> SimulationTruth:
         w = self.rig.wearer
         return SimulationTruth(
@@ -186,6 +190,11 @@ class SimulatedBackend:
             stride_time_s=w.stride_time_s,
             gait_phase=w.phase,
         )
+
+
+def _numbers(params: AnkleProsthesisParams | BowdenActuatorParams) -> dict[str, float]:
+    """Every field of a device's parameters, as a float (counts per rev are whole)."""
+    return {f.name: float(getattr(params, f.name)) for f in dataclasses.fields(params)}
 
 
 class SimCalibration:
