@@ -177,6 +177,24 @@ def test_heartbeat_loss_acts_per_0x6007(wire: Wire, option: int, state: DriveSta
     assert state_of_statusword(statusword_of(wire.sync()[TPDO1])) is state
 
 
+def test_a_stall_of_the_emulator_is_not_a_lost_heartbeat(wire: Wire) -> None:
+    """The emulator did not run for 40 ms (EmulatedRig.pause_timers): the master's beat
+    is as recent as before, so the 50 ms consumer times out 40 ms later."""
+    motor = make_motor()
+    drive = bring_up_drive(wire, motor)
+    assert wire.sdo_write(0x1016, 1, MASTER_ID << 16 | 50, 4) is None
+    wire.rpdo(CW_ENABLE, 400)
+    wire.sync()
+    wire.send(MASTER_HEARTBEAT, b"\x05")
+    drive.pause_timers(40 * MS)
+    wire.tick(90 * MS)
+    assert drive.state is DriveState.OPERATION_ENABLED
+    assert wire.take_id(EMCY) == []
+    wire.tick(91 * MS)
+    assert [emcy_code_of(f) for f in wire.take_id(EMCY)] == [0x8130]
+    assert motor.commanded_current_A == 0.0
+
+
 def enabled_at_400_per_mille(wire: Wire) -> tuple[SimulatedMotorDrive, EmulatedDrive]:
     """A drive brought up and enabled with 400 per mille of torque, one SYNC applied."""
     motor = make_motor()

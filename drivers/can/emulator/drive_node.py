@@ -158,6 +158,12 @@ class EmulatedDrive:
         self._timers(now_ns)
         self._update_current()
 
+    def pause_timers(self, stall_ns: int) -> None:
+        """The emulator stalled for `stall_ns`: the master's heartbeat is as recent as
+        before it (a drive's own timer would have run; this one could not)."""
+        if self._master_seen_ns is not None:
+            self._master_seen_ns += stall_ns
+
     def next_timer_ns(self) -> int | None:
         """When the heartbeat consumer times out (the master's heartbeat lost), if it
         watches one: the owner calls `tick` then, as a drive's timer fires on time."""

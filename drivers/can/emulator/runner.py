@@ -13,9 +13,12 @@ The drives of a hub channel are switched on when the master (a client of another
 process) has joined it, so a master that starts after the emulator sees their boot-up;
 a later master resets them (NMT) to see it again. Nothing here is real-time:
 `LatencyStats` measures how long after its reception each SYNC was answered, and a pass
-that ended more than `STALL_REPORT_S` after its wait should have is reported as a stall
+whose wait or whose work ended more than `STALL_REPORT_S` late is reported as a stall
 (`stalled 4.9 ms at monotonic ...`): the process did not run, so its nodes could not
-answer, which a server rightly finds stale; that is the machine, not the rig.
+answer, which a server rightly finds stale; that is the machine, not the rig. The drives'
+heartbeat consumers do not count a stall (`EmulatedRig.pause_timers`): the master's
+beats that queued meanwhile are read next, and a drive with a timer of its own would
+have seen them on time.
 Dataflow position: the world and its bus, in a process of their own.
 """
 
@@ -51,7 +54,8 @@ POLL_MS = 1
 """The longest wait for a frame: the drives' timers run at least this often."""
 PREFIX = "biartic emulate:"
 STALL_REPORT_S = 0.001
-"""A pass that ends this much later than its wait should have is a stall, reported."""
+"""A wait that ends this much later than its timeout, or a pass's work that takes this
+long, is a stall, reported."""
 STALLS_REPORTED = 50
 """Stalls reported line by line; the summary counts every one."""
 HOST_EXIT_TIMEOUT_S = 5.0
@@ -286,6 +290,8 @@ class Emulator:
             if due_ns is not None:
                 wait_s = min(wait_s, max(due_ns - waited_ns, 0) * 1e-9)
             select.select(readable, (), (), wait_s)
+            woke_ns = monotonic_ns()
+            self._note_stall(woke_ns - waited_ns, wait_s)  # not run while it waited
             drained = True
             while drained:  # until a pass over every bus finds nothing more
                 drained = False
@@ -300,20 +306,22 @@ class Emulator:
             self._apply_due_faults()
             if self._log is not None:
                 self._log.write_pending(now_ns * 1e-9)
-            self._note_stall(waited_ns, wait_s)
+            self._note_stall(monotonic_ns() - woke_ns, 0.0)  # not run while it worked
 
-    def _note_stall(self, waited_ns: int, wait_s: float) -> None:
-        """Report a pass that ended `STALL_REPORT_S` later than its wait should have."""
-        end_ns = time.monotonic_ns()
-        late_s = (end_ns - waited_ns) * 1e-9 - wait_s
+    def _note_stall(self, took_ns: int, allowed_s: float) -> None:
+        """Report a wait or a pass's work that took `STALL_REPORT_S` more than allowed,
+        and keep it from the drives' heartbeat consumers."""
+        late_s = took_ns * 1e-9 - allowed_s
         if late_s <= STALL_REPORT_S:
             return
+        self.rig.pause_timers(round(late_s * 1e9))
         self.stalls += 1
         self.longest_stall_s = max(self.longest_stall_s, late_s)
         if self.stalls <= STALLS_REPORTED:
             self._report(
-                f"{PREFIX} stalled {late_s * 1e3:.1f} ms at monotonic {end_ns * 1e-9:.6f}: "
-                "the process did not run, its nodes could not answer"
+                f"{PREFIX} stalled {late_s * 1e3:.1f} ms at monotonic "
+                f"{time.monotonic_ns() * 1e-9:.6f}: the process did not run, its nodes could "
+                "not answer"
             )
 
     def _drain(self, channel: _Channel) -> bool:
