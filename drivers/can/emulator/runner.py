@@ -13,12 +13,12 @@ The drives of a hub channel are switched on when the master (a client of another
 process) has joined it, so a master that starts after the emulator sees their boot-up;
 a later master resets them (NMT) to see it again. Nothing here is real-time:
 `LatencyStats` measures how long after its reception each SYNC was answered, and a pass
-whose wait or whose work ended more than `STALL_REPORT_S` late is reported as a stall
+that ended more than `STALL_REPORT_S` after its wait should have is reported as a stall
 (`stalled 4.9 ms at monotonic ...`): the process did not run, so its nodes could not
 answer, which a server rightly finds stale; that is the machine, not the rig. The drives'
-heartbeat consumers do not count a stall (`EmulatedRig.pause_timers`): the master's
-beats that queued meanwhile are read next, and a drive with a timer of its own would
-have seen them on time.
+heartbeat consumers do not count a wait that ended that late (`EmulatedRig.pause_timers`):
+the master's beats that queued meanwhile are read next, and a drive with a timer of its
+own would have seen them on time.
 Dataflow position: the world and its bus, in a process of their own.
 """
 
@@ -54,8 +54,8 @@ POLL_MS = 1
 """The longest wait for a frame: the drives' timers run at least this often."""
 PREFIX = "biartic emulate:"
 STALL_REPORT_S = 0.001
-"""A wait that ends this much later than its timeout, or a pass's work that takes this
-long, is a stall, reported."""
+"""A pass that ends this much later than its wait should have is a stall, reported."""
+STALL_NS = round(STALL_REPORT_S * 1e9)
 STALLS_REPORTED = 50
 """Stalls reported line by line; the summary counts every one."""
 HOST_EXIT_TIMEOUT_S = 5.0
@@ -290,8 +290,10 @@ class Emulator:
             if due_ns is not None:
                 wait_s = min(wait_s, max(due_ns - waited_ns, 0) * 1e-9)
             select.select(readable, (), (), wait_s)
-            woke_ns = monotonic_ns()
-            self._note_stall(woke_ns - waited_ns, wait_s)  # not run while it waited
+            # not run while it waited: the drives' consumers must not count it, and
+            # they run with the first frame drained, before the master's beats behind it
+            if (late_ns := monotonic_ns() - waited_ns - round(wait_s * 1e9)) > STALL_NS:
+                rig.pause_timers(late_ns)
             drained = True
             while drained:  # until a pass over every bus finds nothing more
                 drained = False
@@ -306,15 +308,13 @@ class Emulator:
             self._apply_due_faults()
             if self._log is not None:
                 self._log.write_pending(now_ns * 1e-9)
-            self._note_stall(monotonic_ns() - woke_ns, 0.0)  # not run while it worked
+            self._note_stall(waited_ns, wait_s)
 
-    def _note_stall(self, took_ns: int, allowed_s: float) -> None:
-        """Report a wait or a pass's work that took `STALL_REPORT_S` more than allowed,
-        and keep it from the drives' heartbeat consumers."""
-        late_s = took_ns * 1e-9 - allowed_s
+    def _note_stall(self, waited_ns: int, wait_s: float) -> None:
+        """Report a pass that ended `STALL_REPORT_S` later than its wait should have."""
+        late_s = (time.monotonic_ns() - waited_ns) * 1e-9 - wait_s
         if late_s <= STALL_REPORT_S:
             return
-        self.rig.pause_timers(round(late_s * 1e9))
         self.stalls += 1
         self.longest_stall_s = max(self.longest_stall_s, late_s)
         if self.stalls <= STALLS_REPORTED:
