@@ -275,21 +275,32 @@ class Console:
             self.events.content = events
             self._last_events = events
         for operator in self._all_operators():
-            self._show_operator(operator, status, recorder)
+            self._show_operator(operator, status, recorder, wait=False)
 
     def _recorder(self) -> RecorderStatus | None:
         return self.rig.recorder if self.rig.recorder_age_s() < _RECORDER_STALE_S else None
 
     def _show_operator(
-        self, operator: Operator, status: Status | None, recorder: RecorderStatus | None
+        self,
+        operator: Operator,
+        status: Status | None,
+        recorder: RecorderStatus | None,
+        *,
+        wait: bool = True,
     ) -> None:
-        with self._showing:
+        """`wait` False (the refresh loop): skip this refresh if a browser's first
+        showing is under way; the next refresh comes within a second."""
+        if not self._showing.acquire(blocking=wait):
+            return
+        try:
             operator.picker.show(rig_choices(self.live_rigs.names(), self.rig.rig), self.rig.rig)
             operator.replay.show(None if status is None else status.replay)
             if status is not None:
                 operator.controls.show_live(status.replay is None)
                 operator.controls.show_server_values(status)
             operator.controls.show_recorder(recorder)
+        finally:
+            self._showing.release()
 
     def stop(self) -> None:
         self._stop.set()

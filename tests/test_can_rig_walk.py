@@ -11,7 +11,9 @@ commands to per mille of the rated current and the readings to the DBC's resolut
 
 A walk whose stale node a stall explains, of the emulator (it reports each, as
 test_can_rig_faults.py says) or of the server (a gap in its ticks), measured the
-machine: it is void, said so, and walked again, up to three times (skipped, with the
+machine, as does any stall of 5 ms or more while it walks (the world waits for the
+emulator, and the tracking shows it: 2.2x the simulation's in one such walk): it is
+void, said so, and walked again, up to three times (skipped, with the
 stalls, when all are). The stale limit is 20 ms here (`STALE_AFTER_S`). Any other fault
 fails the test.
 """
@@ -23,6 +25,7 @@ import io
 import json
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,6 +69,9 @@ mismatch = 0.0
 stale_after_s = {STALE_AFTER_S}
 """
 ATTEMPTS = 3
+TRACKING_STALL_S = 0.005
+"""A stall this long while walking (the default stale limit) voids the walk: the world
+waits for the emulator, and the tracking shows the machine."""
 STALL_WINDOW_S = 0.050
 """A stale node latched this close to a stall of the emulator or the server is the
 stall's."""
@@ -97,11 +103,19 @@ class Walk:
     each gap in the server's ticks."""
     latches_s: list[float]
     """The wake-up of each fault's tick, CLOCK_MONOTONIC."""
+    walking_s: tuple[float, float]
+    """From just before `start` to just after `stop`, CLOCK_MONOTONIC."""
 
     def void_because(self) -> str | None:
         """Why this walk measured the machine rather than the rig, if it did: a fault the
         emulator's own stall (a stale node) explains."""
+        start_s, stop_s = self.walking_s
         found = [
+            f"the {whose} stalled {length_s * 1e3:.1f} ms while it walked, at {at_s:.6f}"
+            for whose, at_s, length_s in self.stalls
+            if length_s >= TRACKING_STALL_S and start_s <= at_s <= stop_s
+        ]
+        found += [
             f"the {whose} stalled {length_s * 1e3:.1f} ms, ending at {at_s:.6f}, and the "
             f"server latched {fault['detail']}"
             for fault, latch_s in zip(self.faults, self.latches_s, strict=True)
@@ -128,6 +142,7 @@ def _walk(tmp_path: Path) -> Walk:
         )  # fmt: skip
         try:
             wait_until(recorder_status.snapshot, TIMEOUT_S, "the recorder")
+            started_s = time.monotonic()
             start_walking(rig)
             first = len(rig.samples())
 
@@ -137,6 +152,7 @@ def _walk(tmp_path: Path) -> Walk:
 
             wait_until(walked_or_faulted, WALK_S + TIMEOUT_S, f"{WALK_S:g} s of walking")
             stop = rig.command("stop")  # refused after a fault, which the test reports
+            stopped_s = time.monotonic()
             if stop["ok"]:
                 wait_until(lambda: rig.state() == "idle", TIMEOUT_S, "idle after the stop ramp")
                 wait_until(
@@ -157,7 +173,7 @@ def _walk(tmp_path: Path) -> Walk:
     ]
     stalls = [("emulator", at_s, length_s) for at_s, length_s in emulator_stalls(emulator)]
     stalls += [("server", at_s, length_s) for at_s, length_s in server_stalls(samples)]
-    return Walk(faults, status, stop, stalls, latches_s)
+    return Walk(faults, status, stop, stalls, latches_s, (started_s, stopped_s))
 
 
 def test_walking_the_emulated_rig_tracks_within_1_2x_of_the_simulation(tmp_path: Path) -> None:
