@@ -101,9 +101,6 @@ class Console:
         self.leg = LegScene(self.server.scene, self.description.geometry)
         self.operators: dict[int, Operator] = {}
         self._lock = threading.Lock()
-        self._showing = threading.Lock()
-        """One `_show_operator` at a time: viser's folders take one `with` at a time, and
-        a granted browser's first showing (its client's thread) meets the refresh loop's."""
         self._switch_lock = threading.Lock()
         self.estop_requested = False
         self._estop_wake = threading.Event()
@@ -158,7 +155,9 @@ class Console:
         )
         with self._lock:
             self.operators[client.client_id] = operator
-        self._show_operator(operator, self.rig.status, self._recorder())
+        # shown by the refresh loop, at its next frame: only that thread shows operators
+        # (viser's folders take one `with` at a time, and a client's callback must not wait)
+        self._next_status_s = 0.0
 
     def is_operator(self, client_id: int | None) -> bool:
         with self._lock:
@@ -275,32 +274,21 @@ class Console:
             self.events.content = events
             self._last_events = events
         for operator in self._all_operators():
-            self._show_operator(operator, status, recorder, wait=False)
+            self._show_operator(operator, status, recorder)
 
     def _recorder(self) -> RecorderStatus | None:
         return self.rig.recorder if self.rig.recorder_age_s() < _RECORDER_STALE_S else None
 
     def _show_operator(
-        self,
-        operator: Operator,
-        status: Status | None,
-        recorder: RecorderStatus | None,
-        *,
-        wait: bool = True,
+        self, operator: Operator, status: Status | None, recorder: RecorderStatus | None
     ) -> None:
-        """`wait` False (the refresh loop): skip this refresh if a browser's first
-        showing is under way; the next refresh comes within a second."""
-        if not self._showing.acquire(blocking=wait):
-            return
-        try:
-            operator.picker.show(rig_choices(self.live_rigs.names(), self.rig.rig), self.rig.rig)
-            operator.replay.show(None if status is None else status.replay)
-            if status is not None:
-                operator.controls.show_live(status.replay is None)
-                operator.controls.show_server_values(status)
-            operator.controls.show_recorder(recorder)
-        finally:
-            self._showing.release()
+        """In the refresh loop's thread only (`_grant` asks it for a refresh)."""
+        operator.picker.show(rig_choices(self.live_rigs.names(), self.rig.rig), self.rig.rig)
+        operator.replay.show(None if status is None else status.replay)
+        if status is not None:
+            operator.controls.show_live(status.replay is None)
+            operator.controls.show_server_values(status)
+        operator.controls.show_recorder(recorder)
 
     def stop(self) -> None:
         self._stop.set()
