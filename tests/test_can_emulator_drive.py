@@ -177,20 +177,24 @@ def test_heartbeat_loss_acts_per_0x6007(wire: Wire, option: int, state: DriveSta
     assert state_of_statusword(statusword_of(wire.sync()[TPDO1])) is state
 
 
-def test_a_stall_of_the_emulator_is_not_a_lost_heartbeat(wire: Wire) -> None:
-    """The emulator did not run for 40 ms (EmulatedRig.pause_timers): the master's beat
-    is as recent as before, so the 50 ms consumer times out 40 ms later."""
+def test_beats_queued_behind_other_frames_count_before_the_consumer_times_out(
+    wire: Wire,
+) -> None:
+    """After the emulator did not run for 60 ms, a SYNC and then the master's beat come
+    out of the queue at once: the consumer is checked at the tick, after both."""
     motor = make_motor()
     drive = bring_up_drive(wire, motor)
     assert wire.sdo_write(0x1016, 1, MASTER_ID << 16 | 50, 4) is None
     wire.rpdo(CW_ENABLE, 400)
     wire.sync()
     wire.send(MASTER_HEARTBEAT, b"\x05")
-    drive.pause_timers(40 * MS)
-    wire.tick(90 * MS)
+    wire.now_ns = 60 * MS
+    wire.sync()
+    wire.send(MASTER_HEARTBEAT, b"\x05")
+    wire.tick(60 * MS)
     assert drive.state is DriveState.OPERATION_ENABLED
     assert wire.take_id(EMCY) == []
-    wire.tick(91 * MS)
+    wire.tick(111 * MS)  # and then it is silent for more than 50 ms
     assert [emcy_code_of(f) for f in wire.take_id(EMCY)] == [0x8130]
     assert motor.commanded_current_A == 0.0
 

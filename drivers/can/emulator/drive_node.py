@@ -136,7 +136,7 @@ class EmulatedDrive:
             return
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
-        self._timers(now_ns)
+        self._timers(now_ns, consumer=False)  # the consumer: in tick, after the drain
         can_id, data = msg.arbitration_id, bytes(msg.data)
         if can_id == NMT_COB_ID:
             self._on_nmt(data, now_ns)
@@ -157,12 +157,6 @@ class EmulatedDrive:
             return
         self._timers(now_ns)
         self._update_current()
-
-    def pause_timers(self, stall_ns: int) -> None:
-        """The emulator stalled for `stall_ns`: the master's heartbeat is as recent as
-        before it (a drive's own timer would have run; this one could not)."""
-        if self._master_seen_ns is not None:
-            self._master_seen_ns += stall_ns
 
     def next_timer_ns(self) -> int | None:
         """When the heartbeat consumer times out (the master's heartbeat lost), if it
@@ -322,7 +316,7 @@ class EmulatedDrive:
 
     # heartbeat ------------------------------------------------------------------------
 
-    def _timers(self, now_ns: int) -> None:
+    def _timers(self, now_ns: int, *, consumer: bool = True) -> None:
         self._now_ns = now_ns
         self._sdo.tick(now_ns)
         period_ns = self._heartbeat_period.read() * 1_000_000
@@ -335,8 +329,9 @@ class EmulatedDrive:
             self._next_heartbeat_ns += period_ns
             if self._next_heartbeat_ns <= now_ns:  # after a long gap: no burst of beats
                 self._next_heartbeat_ns = now_ns + period_ns
-        consumer = self._heartbeat_consumer.read()
-        timeout_ns = (consumer & 0xFFFF) * 1_000_000
+        if not consumer:
+            return
+        timeout_ns = (self._heartbeat_consumer.read() & 0xFFFF) * 1_000_000
         seen = self._master_seen_ns
         if timeout_ns and seen is not None and now_ns - seen > timeout_ns:
             self._master_seen_ns = None  # lost once; monitoring resumes at the next beat

@@ -149,12 +149,6 @@ class EmulatedRig:
         for node in self.nodes.values():
             node.tick(now_ns)
 
-    def pause_timers(self, stall_ns: int) -> None:
-        """The process did not run for `stall_ns`: the drives' heartbeat consumers do not
-        count that time (what queued meanwhile has not been read yet)."""
-        for drive in self.drives.values():
-            drive.pause_timers(stall_ns)
-
     def next_timer_ns(self) -> int | None:
         """The earliest heartbeat timeout a drive watches for, if any."""
         due = [t for drive in self.drives.values() if (t := drive.next_timer_ns()) is not None]

@@ -16,9 +16,9 @@ a later master resets them (NMT) to see it again. Nothing here is real-time:
 that ended more than `STALL_REPORT_S` after its wait should have is reported as a stall
 (`stalled 4.9 ms at monotonic ...`): the process did not run, so its nodes could not
 answer, which a server rightly finds stale; that is the machine, not the rig. The drives'
-heartbeat consumers do not count a wait that ended that late (`EmulatedRig.pause_timers`):
-the master's beats that queued meanwhile are read next, and a drive with a timer of its
-own would have seen them on time.
+heartbeat consumers are checked in `rig.tick`, after every queued frame is read, so the
+master's beats that queued during a stall count as a drive with a timer of its own would
+have seen them.
 Dataflow position: the world and its bus, in a process of their own.
 """
 
@@ -55,7 +55,6 @@ POLL_MS = 1
 PREFIX = "biartic emulate:"
 STALL_REPORT_S = 0.001
 """A pass that ends this much later than its wait should have is a stall, reported."""
-STALL_NS = round(STALL_REPORT_S * 1e9)
 STALLS_REPORTED = 50
 """Stalls reported line by line; the summary counts every one."""
 HOST_EXIT_TIMEOUT_S = 5.0
@@ -290,10 +289,6 @@ class Emulator:
             if due_ns is not None:
                 wait_s = min(wait_s, max(due_ns - waited_ns, 0) * 1e-9)
             select.select(readable, (), (), wait_s)
-            # not run while it waited: the drives' consumers must not count it, and
-            # they run with the first frame drained, before the master's beats behind it
-            if (late_ns := monotonic_ns() - waited_ns - round(wait_s * 1e9)) > STALL_NS:
-                rig.pause_timers(late_ns)
             drained = True
             while drained:  # until a pass over every bus finds nothing more
                 drained = False
