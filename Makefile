@@ -22,10 +22,12 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest
+	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -m "not rig_timing"
 
-# Only the emulated CAN rig across processes (tests marked rig_timing, in `make test` too):
-# faults latched within 5 ms, a walk tracked within 1.2x.
+# The emulated CAN rig across processes (tests marked rig_timing): faults latched within
+# 5 ms, a walk tracked within 1.2x, the console walking it. A drill the machine stalled is
+# void; on a VM whose stalls void every attempt they skip, and at times they fail for the
+# machine, so `make test` leaves them.
 test-rig: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -m rig_timing
 

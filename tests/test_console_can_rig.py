@@ -35,7 +35,7 @@ from tests.can_rig_processes import (
 )
 from tests.process_helpers import WALKING_STALL_LIMIT, stop_process, wait_http, wait_until
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.slow, pytest.mark.rig_timing, pytest.mark.timeout(240)]
 
 CHROMIUM = shutil.which("chromium")
 if CHROMIUM is None:
