@@ -20,11 +20,13 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import can
+import pytest
 import zenoh
 
 from contract.bus import RigKeys, zenoh_config
@@ -43,6 +45,7 @@ EMCY = {"ankle_drive": 0x081, "bowden_drive": 0x082}
 MASTER_HEARTBEAT = 0x77F
 
 _runs = itertools.count()
+_T = TypeVar("_T")
 
 ZERO_CALIBRATION = """\
 rig = "{rig}"
@@ -178,6 +181,25 @@ def emulator_stalls(emulator: EmulatorProcess) -> list[tuple[float, float]]:
         for line in emulator.refresh()
         if (m := _STALL.search(line))
     ]
+
+
+def first_not_void(
+    attempt: Callable[[int], _T],
+    void_because: Callable[[_T], str | None],
+    attempts: int,
+    label: str,
+) -> _T:
+    """The first of `attempts` runs (`attempt(n)`, n from 1) that the machine did not void,
+    each void one printed; a skip naming every stall when all are void."""
+    voided: list[str] = []
+    for n in range(1, attempts + 1):
+        result = attempt(n)
+        why = void_because(result)
+        if why is None:
+            return result
+        voided.append(why)
+        print(f"{label}attempt {n} void: {why}")
+    pytest.skip(f"the machine stalled in every attempt, nothing measured: {voided}")
 
 
 SERVER_STALL_S = 0.002

@@ -42,6 +42,7 @@ from tests.can_rig_processes import (
     TIMEOUT_S,
     RigFiles,
     emulator_stalls,
+    first_not_void,
     read_log,
     rig_files,
     running_emulator,
@@ -162,16 +163,12 @@ def _drill(fault: str, tmp_path: Path) -> Drill:
 def test_a_fault_mid_walk_latches_in_time_and_zeroes_the_torque(
     fault: str, latched: str, tmp_path: Path
 ) -> None:
-    voided: list[str] = []
-    for attempt in range(ATTEMPTS):
-        drill = _drill(fault, tmp_path / f"attempt-{attempt + 1}")
-        why = drill.void_because(latched)
-        if why is None:
-            break
-        voided.append(why)
-        print(f"{fault}: attempt {attempt + 1} void: {why}")
-    else:
-        pytest.skip(f"the machine stalled in every attempt, nothing measured: {voided}")
+    drill = first_not_void(
+        lambda n: _drill(fault, tmp_path / f"attempt-{n}"),
+        lambda d: d.void_because(latched),
+        ATTEMPTS,
+        f"{fault}: ",
+    )
     faults, effect_s, latch_s = drill.faults, drill.effect_s, drill.latch_s
     assert str(faults[0]["detail"]).startswith(latched), faults
     assert len(faults) == 1 or fault.endswith(("emcy", "bus-off")), faults  # one fault only

@@ -39,6 +39,7 @@ from tests.bus_helpers import Collector
 from tests.can_rig_processes import (
     TIMEOUT_S,
     emulator_stalls,
+    first_not_void,
     rig_files,
     running_emulator,
     running_rig_server,
@@ -177,16 +178,9 @@ def _walk(tmp_path: Path) -> Walk:
 
 
 def test_walking_the_emulated_rig_tracks_within_1_2x_of_the_simulation(tmp_path: Path) -> None:
-    voided: list[str] = []
-    for attempt in range(ATTEMPTS):
-        walk = _walk(tmp_path / f"attempt-{attempt + 1}")
-        why = walk.void_because()
-        if why is None:
-            break
-        voided.append(why)
-        print(f"attempt {attempt + 1} void: {why}")
-    else:
-        pytest.skip(f"the machine stalled in every attempt, nothing measured: {voided}")
+    walk = first_not_void(
+        lambda n: _walk(tmp_path / f"attempt-{n}"), Walk.void_because, ATTEMPTS, ""
+    )
     assert not walk.faults, [f["detail"] for f in walk.faults]
     status, stop = walk.recorder, walk.stop
     assert status["dropped"] == 0
