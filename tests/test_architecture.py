@@ -3,7 +3,8 @@
 contract imports nothing of the project, and drivers nothing either; server reaches the
 hardware only through drivers.interfaces and the backend factory (drivers.backends),
 directly and through every module it imports in turn; console and recordings are bus
-clients that know only the contract; nothing imports the command line (biartic) but
+clients that know only the contract; identification reads recordings against the data
+sheets (contract, recordings, drivers.params); nothing imports the command line (biartic) but
 its own modules and the tests of it. Every import in every .py file is found with `ast`,
 including imports inside functions and under `if TYPE_CHECKING:`, relative imports, and
 string-literal `importlib.import_module(...)` calls.
@@ -19,7 +20,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PROJECT = ("biartic", "bench", "console", "contract", "drivers", "recordings", "server", "tools")
+PROJECT = (
+    "biartic", "bench", "console", "contract", "drivers", "identification", "recordings",
+    "server", "tools",
+)  # fmt: skip
 CONTRACT = ("contract",)
 
 
@@ -39,6 +43,7 @@ RULES = (
     Rule("server", allowed=(*SERVER_DRIVERS, *CONTRACT)),
     Rule("console", allowed=CONTRACT),
     Rule("recordings", allowed=CONTRACT),
+    Rule("identification", allowed=("contract", "recordings", "drivers.params")),
     Rule("bench", allowed=("contract", "drivers", "server", "console", "recordings", "bench")),
 )
 """bench may use anything but the command line: it starts that as a process."""
@@ -248,6 +253,9 @@ CHECKER_CASES = [
     ("console/x.py", "import server\n", "server"),
     ("recordings/x.py", "from biartic import cli\n", "biartic.cli"),
     ("contract/x.py", "from server import params\n", "server.params"),
+    ("identification/x.py", "from server.control import design\n", "server.control.design"),
+    ("identification/x.py", "import console.app\n", "console.app"),
+    ("identification/x.py", "from drivers.sim import plant\n", "drivers.sim.plant"),
 ]
 
 
@@ -280,6 +288,11 @@ def test_checker_reports_file_line_and_import(relative: str, source: str, module
         ("server/control/x.py", "from ..normative import curves\nfrom .design import zoh\n"),
         ("console/x.py", "from contract.messages import TelemetrySample\nimport msgspec\n"),
         ("recordings/x.py", "import contract.metrics\nfrom . import writer\n"),
+        (
+            "identification/x.py",
+            "from recordings.session_reader import Session\n"
+            "from drivers.params.bowden_actuator import BowdenActuatorParams\n",
+        ),
     ],
 )
 def test_checker_accepts_allowed_imports(relative: str, source: str) -> None:
