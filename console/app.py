@@ -11,7 +11,8 @@ it, for every browser, at another rig whose liveliness token is on the bus, a li
 server's or a replay's. A replay (`Status.replay` set) gets the "Replay" folder
 (console/replay_panel.py) instead of the live rig's buttons. What is drawn is the rig's
 own: the leg's geometry and the plots from its description (biartic/<rig>/description;
-the nominal rig's for a rig without one), the parameters' controls from its status.
+the nominal rig's for a rig without one), the parameters' controls from its status, the
+"Identify" folder's experiments (console/identify_panel.py) from its description too.
 
 E-STOP never waits behind a slider: viser sends a panel's GUI input through one 50 ms
 throttle that keeps only the latest message, so the E-STOP button lives in a panel of
@@ -24,13 +25,16 @@ Dataflow position: the console process, between the bus and the browsers.
 from __future__ import annotations
 
 import hmac
+import tempfile
 import threading
 import time
 import uuid
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import viser
 
+from console.identify_panel import ExperimentWatch, IdentifyPanel, IdentifyView
 from console.leg_scene import LegScene, side_view
 from console.operator_controls import OperatorControls
 from console.plots import Plots
@@ -69,11 +73,13 @@ class ConsoleOptions:
 
 @dataclass(frozen=True, slots=True)
 class Operator:
-    """What one operator's browser got: the controls, the replay folder, the rig picker."""
+    """What one operator's browser got: the controls, the replay folder, the rig picker,
+    the experiments."""
 
     controls: OperatorControls
     replay: ReplayPanel
     picker: RigPicker
+    identify: IdentifyPanel
 
 
 class Console:
@@ -99,6 +105,9 @@ class Console:
         self.description = self._nominal
         """What the leg and the plots are drawn for: the rig's, or the nominal rig's."""
         self.leg = LegScene(self.server.scene, self.description.geometry)
+        figures = Path(tempfile.mkdtemp(prefix="biartic-console-"))
+        self.experiments = ExperimentWatch(self.rig.capture, figures)
+        """The experiments' progress and fits, for every operator's "Identify" folder."""
         self.operators: dict[int, Operator] = {}
         self._lock = threading.Lock()
         self._switch_lock = threading.Lock()
@@ -152,6 +161,7 @@ class Console:
             OperatorControls(client, self.rig, self._request_estop, self.is_operator),
             ReplayPanel(client, self.rig, self.is_operator),
             RigPicker(client, self.rig.rig, self.switch_rig, self.is_operator),
+            IdentifyPanel(client, self.rig, self.is_operator),
         )
         with self._lock:
             self.operators[client.client_id] = operator
@@ -190,6 +200,7 @@ class Console:
             for operator in self._all_operators():
                 operator.controls.forget_pending()
                 operator.replay.forget_pending()
+                operator.identify.forget_pending()
             self.rig.switch(rig)
         self._next_status_s = 0.0  # every browser shows the new rig at the next frame
         return ""
@@ -273,14 +284,19 @@ class Console:
         if events != self._last_events:
             self.events.content = events
             self._last_events = events
+        identify = self.experiments.update(status)
         for operator in self._all_operators():
-            self._show_operator(operator, status, recorder)
+            self._show_operator(operator, status, recorder, identify)
 
     def _recorder(self) -> RecorderStatus | None:
         return self.rig.recorder if self.rig.recorder_age_s() < _RECORDER_STALE_S else None
 
     def _show_operator(
-        self, operator: Operator, status: Status | None, recorder: RecorderStatus | None
+        self,
+        operator: Operator,
+        status: Status | None,
+        recorder: RecorderStatus | None,
+        identify: IdentifyView,
     ) -> None:
         """In the refresh loop's thread only (`_grant` asks it for a refresh)."""
         operator.picker.show(rig_choices(self.live_rigs.names(), self.rig.rig), self.rig.rig)
@@ -289,6 +305,7 @@ class Console:
             operator.controls.show_live(status.replay is None)
             operator.controls.show_server_values(status)
         operator.controls.show_recorder(recorder)
+        operator.identify.show(identify, self.description.experiments)
 
     def stop(self) -> None:
         self._stop.set()
@@ -298,6 +315,7 @@ class Console:
         self.server.stop()
         self.live_rigs.close()
         self.rig.close()
+        self.experiments.close()
 
 
 def _gait_speed_m_s(status: Status | None) -> float:

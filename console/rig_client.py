@@ -16,6 +16,8 @@ server), which a console draws as the contract's nominal rig.
 When `seq` goes backwards or jumps forward by more than the plot window (a replay's
 seek, a server's restart), the rolling window is cleared and the events after the new
 position are dropped, so the plots and the events show only the new position's.
+Every sample and event also goes to `capture` (console/experiment_capture.py), which
+keeps an identification experiment's, from its begin to its end, for the fit.
 Dataflow position: the console, between the bus and the page.
 """
 
@@ -31,6 +33,7 @@ from functools import partial
 import msgspec
 import zenoh
 
+from console.experiment_capture import ExperimentCapture
 from console.plot_buffer import RollingColumns
 from contract.bus import RigKeys, zenoh_config
 from contract.description import RigDescription
@@ -94,6 +97,8 @@ class RigClient:
         self._lock = threading.Lock()
         self._switch_lock = threading.Lock()
         self.window = RollingColumns()
+        self.capture = ExperimentCapture()
+        """The running experiment's every sample and event (the window keeps 5 s)."""
         self.bad_messages = 0
         self.latest: TelemetrySample | None = None
         self.latest_received_s = 0.0
@@ -138,6 +143,7 @@ class RigClient:
         self.server_alive = False
         self.description = None
         self.window.clear()
+        self.capture.clear()
 
     def _declare(self, keys: RigKeys, generation: int) -> None:
         s, g = self._session, generation
@@ -197,6 +203,7 @@ class RigClient:
                 self.events.clear()
                 self.events.extend(kept)
             self.window.extend(samples)
+            self.capture.add_samples(samples)
             self.latest = samples[-1]
             self.latest_received_s = time.monotonic()
 
@@ -251,6 +258,7 @@ class RigClient:
         with self._lock:
             if generation == self._generation:
                 self.events.appendleft(event)
+                self.capture.add_event(event)
 
     def _on_alive(self, generation: int, sample: zenoh.Sample) -> None:
         alive = sample.kind == zenoh.SampleKind.PUT
@@ -348,8 +356,9 @@ class RigClient:
             return "the replay's reply is not a JSON object"
         return "" if reply.get("ok") is True else str(reply.get("error", reply))
 
-    def command(self, name: str, **fields: object) -> Reply | None:
-        """Send one command (ValueError for one the contract does not declare)."""
+    def command(self, name: str, /, **fields: object) -> Reply | None:
+        """Send one command (ValueError for one the contract does not declare); `name`
+        is positional only, so a field may be called `name` too (an experiment's)."""
         payload = _encoded({"command": name, **fields}, CommandRequest)
         if isinstance(payload, str):
             raise ValueError(payload)

@@ -3,11 +3,13 @@
 contract imports nothing of the project, and drivers nothing either; server reaches the
 hardware only through drivers.interfaces and the backend factory (drivers.backends),
 directly and through every module it imports in turn; console and recordings are bus
-clients that know only the contract; identification reads recordings against the data
-sheets (contract, recordings, drivers.params); nothing imports the command line (biartic) but
-its own modules and the tests of it. Every import in every .py file is found with `ast`,
-including imports inside functions and under `if TYPE_CHECKING:`, relative imports, and
-string-literal `importlib.import_module(...)` calls.
+clients that know only the contract (the console's "Identify" folder also runs
+identification's fits, on a recordings.session_reader Session); identification reads
+recordings against the data sheets (contract, recordings, drivers.params); nothing imports
+the command line (biartic) but its own modules and the tests of it. Every import in every
+.py file is found with `ast`, including imports inside functions and under
+`if TYPE_CHECKING:`, relative imports, and string-literal `importlib.import_module(...)`
+calls.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ RULES = (
     Rule("contract", allowed=()),
     Rule("drivers", allowed=()),
     Rule("server", allowed=(*SERVER_DRIVERS, *CONTRACT)),
-    Rule("console", allowed=CONTRACT),
+    Rule("console", allowed=(*CONTRACT, "identification", "recordings.session_reader")),
     Rule("recordings", allowed=CONTRACT),
     Rule("identification", allowed=("contract", "recordings", "drivers.params")),
     Rule("bench", allowed=("contract", "drivers", "server", "console", "recordings", "bench")),
