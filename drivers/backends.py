@@ -3,9 +3,10 @@
 The server imports this and `drivers.interfaces`, nothing else of `drivers`; each
 backend's package is imported only when a config chooses it, so a server on the CAN rig
 never loads the simulator, and one on the simulator never loads python-can. The CAN
-rig's typed `[can]` config and the calibration file are re-exported here (they import
-nothing but the standard library), so the server reads a RIG.toml and finds its
-calibration without reaching past this module.
+rig's typed `[can]` config, the calibration file and the device-parameter file are
+re-exported here (they import nothing but the standard library and drivers/params), so
+the server reads a RIG.toml, finds its calibration and loads a lab's own device
+parameters without reaching past this module.
 Dataflow position: start-up of the loop process.
 """
 
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from drivers.calibration_file import CalibrationFile, CalibrationFileError, calibration_path
 from drivers.can.config import CanConfig, CanConfigError, load_can_config
 from drivers.interfaces import RigBackend, WearerGait
+from drivers.params.device_params_file import DeviceParams, DeviceParamsError, load_device_params
 
 __all__ = [
     "DRIVERS",
@@ -23,9 +25,12 @@ __all__ = [
     "CalibrationFileError",
     "CanConfig",
     "CanConfigError",
+    "DeviceParams",
+    "DeviceParamsError",
     "SimSettings",
     "calibration_path",
     "load_can_config",
+    "load_device_params",
     "open_backend",
 ]
 

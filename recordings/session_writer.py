@@ -60,7 +60,11 @@ class SessionWriter:
         user_mass_kg: float,
         design: dict[str, object] | None = None,
         toe_off_phase: float | None = None,
+        device_params: str = "",
     ) -> None:
+        """`device_params`: which device-parameter file the controllers were designed
+        from, as the status's `drivers.device_params` says ("defaults": none); empty:
+        not known."""
         self.path = path
         self.rig = rig
         self._file: IO[bytes] = path.open("xb")  # never overwrite a session
@@ -86,6 +90,7 @@ class SessionWriter:
                 "user_mass_kg": f"{user_mass_kg:g}",
                 "mode": mode,
                 "toe_off_phase": "" if toe_off_phase is None else repr(float(toe_off_phase)),
+                "device_params": device_params,
             },
         )
         if design is not None:

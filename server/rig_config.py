@@ -10,6 +10,8 @@
     [sim]
     seed = 1
     mismatch = 0.0
+    [devices]                # a lab's own device parameters instead of the nominal ones
+    params = "device-params.toml"   # relative to this file (drivers/params/device_params_file.py)
     [console]                # read by `biartic console --config` (the operator PIN)
     operator_pin = "4711"
     [can.master]             # the CAN rig, for drivers = "can": drivers/can/config.py,
@@ -25,12 +27,19 @@ import tomllib
 from pathlib import Path
 
 from contract.bus import check_rig_name
-from drivers.backends import DRIVERS, CanConfig, CanConfigError, load_can_config
+from drivers.backends import (
+    DRIVERS,
+    CanConfig,
+    CanConfigError,
+    DeviceParamsError,
+    load_can_config,
+    load_device_params,
+)
 from server.params import ControlParams, ParamUpdateError, apply_update
 from server.rig_loop import RigSpec
 from server.safety import SafetyLimits
 
-_SECTIONS = {"rig", "params", "safety", "sim", "console", "can"}
+_SECTIONS = {"rig", "params", "safety", "sim", "devices", "console", "can"}
 """`[console]` (the operator PIN) is the console's to read: console/console_config.py."""
 
 
@@ -55,6 +64,7 @@ def load_rig_config(path: Path) -> RigSpec:
     limits = _dataclass_section(path, "safety", SafetyLimits, document.get("safety", {}))
     seed, mismatch = _sim_section(path, dict(document.get("sim", {})))
     can = _can_section(path, document.get("can"), drivers)
+    device_params_file = _devices_section(path, dict(document.get("devices", {})))
     return RigSpec(
         rig=name,
         drivers=drivers,
@@ -64,7 +74,28 @@ def load_rig_config(path: Path) -> RigSpec:
         seed=seed,
         mismatch=mismatch,
         config_file=path.resolve(),
+        device_params_file=device_params_file,
     )
+
+
+def _devices_section(path: Path, devices: dict[str, object]) -> Path | None:
+    """`[devices] params`: the device-parameter file, relative to this file's folder,
+    loaded once here so that a bad one fails at start-up naming both files."""
+    params = devices.pop("params", None)
+    for extra in devices:
+        raise RigConfigError(path, f"devices.{extra}", "unknown field (known: params)")
+    if params is None:
+        return None
+    if not isinstance(params, str) or not params:
+        raise RigConfigError(path, "devices.params", "must be the path of a file, as a string")
+    file = (path.parent / params).resolve()
+    if not file.is_file():
+        raise RigConfigError(path, "devices.params", f"{file} does not exist or is not a file")
+    try:
+        load_device_params(file)
+    except DeviceParamsError as error:
+        raise RigConfigError(path, "devices.params", str(error)) from None
+    return file
 
 
 def _can_section(path: Path, can: dict[str, object] | None, drivers: str) -> CanConfig | None:

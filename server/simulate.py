@@ -1,9 +1,11 @@
 """A closed-loop walking run against the simulated rig, as fast as the computer goes.
 
 Builds the world (normative curves, `SimulatedRig`), the reference (normative or a lab's
-CSV) and the `ControlStack`, then runs `for tick in SimulatedClock(...)` with no bus: the
-stack sees only the rig's devices, while the wearer's ground truth is noted beside each
-telemetry sample for the metrics. Dataflow position: the offline counterpart of the
+CSV) and the `ControlStack` (designed from the nominal device parameters, or from a lab's
+device-parameter file: the plant stays the nominal one, perturbed by `mismatch`), then
+runs `for tick in SimulatedClock(...)` with no bus: the stack sees only the rig's
+devices, while the wearer's ground truth is noted beside each telemetry sample for the
+metrics. Dataflow position: the offline counterpart of the
 real-time server's loop; `biartic simulate` and tests drive it.
 """
 
@@ -27,7 +29,7 @@ from contract.metrics import (
     columns_from_samples,
     stride_metrics,
 )
-from drivers.backends import SimSettings, open_backend
+from drivers.backends import DeviceParams, SimSettings, load_device_params, open_backend
 from drivers.interfaces import RigBackend, SimulationControls
 from server.clock import SimulatedClock
 from server.control.design_summary import design_dict
@@ -98,6 +100,9 @@ class SimulationConfig:
     """A lab's own ankle reference instead of the normative one at `speed_m_s`."""
     paper_exact: bool = False
     """Run sec. 4 and 5.1 of the paper without biartic's extensions (docs/control.md)."""
+    device_params_file: Path | None = None
+    """A lab's device parameters (drivers/params/device_params_file.py) to design the
+    controllers from instead of the nominal ones; the simulated plant stays nominal."""
 
     def __post_init__(self) -> None:
         for name, (low, high, unit) in SIMULATION_RANGES.items():
@@ -120,6 +125,8 @@ class SimulationConfig:
         out = dataclasses.asdict(self)
         out["controller"] = self.controller.value
         out["reference_csv"] = None if self.reference_csv is None else str(self.reference_csv)
+        file = self.device_params_file
+        out["device_params_file"] = None if file is None else str(file)
         return out
 
 
@@ -141,10 +148,12 @@ class SimulationResult:
     """The ankle's and the Bowden cable's controller design, as run."""
     plant_truth: dict[str, dict[str, float]]
     """The simulated plant's true device parameters (`SimulationControls.plant_truth`):
-    what the controllers, designed from the nominal ones, actually drove."""
+    what the controllers, designed from `device_params`, actually drove."""
     toe_off_phase: float
     """The normative toe-off at the run's gait speed: where the metrics' swing starts, as in
     a report of a recording of the run, which carries it."""
+    device_params: DeviceParams = dataclasses.field(default_factory=DeviceParams)
+    """What the controllers were designed from besides the nominal parameters."""
 
     def to_dict(self) -> dict[str, object]:
         """Config, flat metrics and tables, speed and designs; JSON-ready, no NaN."""
@@ -156,6 +165,7 @@ class SimulationResult:
             "reference_source": self.reference_source,
             "designs": self.designs,
             "plant_truth": self.plant_truth,
+            "device_params": self.device_params.to_dict(),
         }
 
 
@@ -174,6 +184,8 @@ class Walk:
     simulation: SimulationControls
     """The backend's simulator: the wearer's truth for the metrics that need it."""
     stack: ControlStack
+    device_params: DeviceParams
+    """The file the stack's controllers were designed from (none: the nominal ones)."""
     curves: GaitCurves
     reference: AnkleReferenceCurves
     period_s: float
@@ -181,8 +193,10 @@ class Walk:
 
 @contextmanager
 def simulated_walk(config: SimulationConfig) -> Iterator[Walk]:
-    """The one place a config becomes a rig and a stack; the rig commands zero on exit."""
+    """The one place a config becomes a rig and a stack; the rig commands zero on exit.
+    Raises DeviceParamsError for a bad device-parameter file, before the rig is built."""
     reference = load_reference(config)
+    device_params = load_device_params(config.device_params_file)
     curves = normative_curves(config.speed_m_s)
     settings = SimSettings(
         seed=config.seed,
@@ -202,10 +216,11 @@ def simulated_walk(config: SimulationConfig) -> Iterator[Walk]:
         simulation = backend.simulation
         if simulation is None:
             raise RuntimeError("the simulated backend offers no SimulationControls")
+        ankle, bowden = device_params.apply(backend.ankle, backend.bowden)
         stack = ControlStack(
             backend.devices,
-            backend.ankle,
-            backend.bowden,
+            ankle,
+            bowden,
             params,
             ReferenceTable(reference),
             curves.stride_time_s,
@@ -213,7 +228,7 @@ def simulated_walk(config: SimulationConfig) -> Iterator[Walk]:
             ControllerOptions.paper() if config.paper_exact else ControllerOptions(),
         )
         stack.start()
-        yield Walk(backend, simulation, stack, curves, reference, settings.period_s)
+        yield Walk(backend, simulation, stack, device_params, curves, reference, settings.period_s)
 
 
 def run_simulation(
@@ -259,6 +274,7 @@ def run_simulation(
         },
         toe_off_phase=toe_off,
         plant_truth=plant_truth,
+        device_params=walk.device_params,
     )
 
 

@@ -20,6 +20,8 @@ from drivers.backends import SimSettings
 from drivers.params.ankle_prosthesis import AnkleProsthesisParams
 from drivers.params.bowden_actuator import BowdenActuatorParams
 from drivers.sim.backend import SimulatedBackend
+from recordings.format import SESSION_METADATA
+from recordings.session_reader import read_session
 from server.normative import ankle_reference, normative_curves
 from server.simulate import SimulationConfig, SimulationConfigError
 
@@ -45,6 +47,7 @@ SIMULATE_KEYS = (
     "config",
     "per_stride",
     "phase_bins",
+    "device_params",
 )
 
 DESIGN_KEYS = (
@@ -88,6 +91,8 @@ def test_simulate_json_is_one_object_with_every_key(capsys: pytest.CaptureFixtur
     for key in SIMULATE_KEYS:
         assert key in out, key
     assert out["config"]["kappa"] == 0.4
+    assert out["config"]["device_params_file"] is None
+    assert out["device_params"] == {"file": None, "overridden": {}, "identification": {}}
     assert out["config"]["duration_s"] == 12.0
     assert out["strides"] >= 1
     assert out["strides"] == len(out["per_stride"])
@@ -243,3 +248,89 @@ def test_python_m_biartic_runs_the_entry_point() -> None:
     out = json.loads(done.stdout)
     for key in SIMULATE_KEYS:
         assert key in out, key
+
+
+IDENTIFIED_TORQUE_CONSTANT_Nm_per_A = 0.0402
+"""A device-parameter file's ankle torque constant, 20 % above the nominal 0.0335."""
+
+
+def _device_params(tmp_path: Path, torque_constant_Nm_per_A: float) -> Path:
+    path = tmp_path / "device-params.toml"
+    path.write_text(
+        "[identification]\nrecording = 'session.mcap'\n[ankle]\ntorque_constant_Nm_per_A = "
+        f"{{ value = {torque_constant_Nm_per_A!r}, source = 'data sheet' }}\n",
+        encoding="utf-8",
+    )
+    return path
+
+
+def test_design_with_device_params_names_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A file that restates a nominal value designs what the nominal parameters do (a new
+    value is a new LQR design, minutes on a busy machine: the PID run below shows that
+    the values reach the controllers)."""
+    nominal = AnkleProsthesisParams().torque_constant_Nm_per_A
+    path = _device_params(tmp_path, nominal)
+    assert main(["design", "--json"]) == 0
+    without = json.loads(capsys.readouterr().out)
+    assert main(["design", "--json", "--device-params", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out) == without
+    assert f"designed from {path.resolve()}: ankle.torque_constant_Nm_per_A" in captured.err
+
+
+def test_simulate_with_device_params_designs_from_the_file_and_keeps_the_plant(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The file changes what the controllers believe, never the simulated plant: the PID
+    feedforward is 1 / (c_P / q_P) of the file's torque constant c_P."""
+    path = _device_params(tmp_path, IDENTIFIED_TORQUE_CONSTANT_Nm_per_A)
+    record = tmp_path / "walk.mcap"
+    argv = ["--duration", "1", "--controller", "pid", "--device-params", str(path), "--json"]
+    assert main(["simulate", *argv, "--record", str(record)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["config"]["device_params_file"] == str(path.resolve())
+    assert out["device_params"] == {
+        "file": str(path.resolve()),
+        "overridden": {"ankle.torque_constant_Nm_per_A": IDENTIFIED_TORQUE_CONSTANT_Nm_per_A},
+        "identification": {"recording": "session.mcap"},
+    }
+    nominal = AnkleProsthesisParams()
+    ratio = IDENTIFIED_TORQUE_CONSTANT_Nm_per_A / nominal.torque_constant_Nm_per_A
+    feedforward = out["designs"]["ankle"]["feedforward_A_per_unit"]
+    nominal_feedforward = nominal.gear_ratio_rad_per_rad / nominal.torque_constant_Nm_per_A
+    assert feedforward == pytest.approx(nominal_feedforward / ratio, rel=1e-12)
+    plant = out["plant_truth"]["ankle"]["torque_constant_Nm_per_A"]
+    assert plant == nominal.torque_constant_Nm_per_A
+    metadata = read_session(record).metadata[SESSION_METADATA]
+    assert metadata["device_params"] == (
+        f"{path.resolve()}: ankle.torque_constant_Nm_per_A (identified from session.mcap)"
+    )
+
+
+@pytest.mark.parametrize("command", ["design", "simulate", "server", "up"])
+def test_a_bad_device_params_file_exits_2_naming_the_file_and_field(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Before anything is designed, simulated or started."""
+    path = tmp_path / "device-params.toml"
+    path.write_text("[bowden]\nstiffness_quadratic_N_per_m2 = 0\n", encoding="utf-8")
+    assert main([command, "--device-params", str(path)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.count("\n") == 1
+    assert f"{path.resolve()}: bowden.stiffness_quadratic_N_per_m2: 0 is not positive" in (
+        captured.err
+    )
+
+
+def test_up_passes_device_params_to_the_server(tmp_path: Path) -> None:
+    from biartic.cli import build_parser  # noqa: PLC0415
+    from biartic.commands.up import children  # noqa: PLC0415
+
+    path = _device_params(tmp_path, IDENTIFIED_TORQUE_CONSTANT_Nm_per_A)
+    args = build_parser("up").parse_args(["up", "--headless", "--device-params", str(path)])
+    (name, argv), *_ = children(args)
+    assert name == "server"
+    assert argv[argv.index("--device-params") + 1] == str(path.resolve())

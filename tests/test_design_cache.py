@@ -200,3 +200,26 @@ def test_the_server_command_imports_nothing_heavy() -> None:
         [sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=60
     )
     assert done.stdout.strip() == "[]"
+
+
+def test_two_device_parameter_files_are_two_designs_each(tmp_path: Path) -> None:
+    """The device parameters the loop runs with are part of each design's key, even
+    those the design model leaves out (Coulomb friction: no new design to compute)."""
+    cache = tmp_path / "designs"
+    files = []
+    for name, coulomb_Nm in (("a", 4e-3), ("b", 5e-3)):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(f"[ankle]\nmotor_coulomb_Nm = {coulomb_Nm!r}\n", encoding="utf-8")
+        files.append(path)
+    outcomes = []
+    for path in (*files, files[0]):
+        loop = RigLoop(RigSpec(design_cache=cache, device_params_file=path), lambda event: None)
+        loop.close()
+        outcomes.append(dict(loop.designs.outcomes))
+    miss, hit = CacheOutcome.MISS, CacheOutcome.HIT
+    assert outcomes == [
+        {"ankle": miss, "bowden": miss},
+        {"ankle": miss, "bowden": hit},  # the Bowden actuator's parameters are the same
+        {"ankle": hit, "bowden": hit},
+    ]
+    assert len(_files(cache)) == 3

@@ -163,6 +163,45 @@ def _recorder(server: ServerClient, out: Path) -> subprocess.Popen[bytes]:
     )  # fmt: skip
 
 
+def test_a_session_names_the_device_parameter_file_the_rig_runs_with(tmp_path: Path) -> None:
+    """The status says which file the controllers were designed from; each session's
+    metadata says it too. The file restates a nominal value: the designs are cached."""
+    params = tmp_path / "device-params.toml"
+    params.write_text(
+        "[identification]\nrecording = 'bench.mcap'\n"
+        "[ankle]\ntorque_constant_Nm_per_A = { value = 0.0335, source = 'data sheet' }\n",
+        encoding="utf-8",
+    )
+    named = f"{params}: ankle.torque_constant_Nm_per_A (identified from bench.mcap)"
+    out = tmp_path / "sessions"
+    with running_server("recparams", "--device-params", str(params)) as server:
+        statuses = Collector()
+        watched = server.session.declare_subscriber(server.keys.status, statuses.add_json)
+        try:
+            wait_until(lambda: len(statuses.snapshot()) > 0)
+        finally:
+            watched.undeclare()  # type: ignore[no-untyped-call]
+        drivers = statuses.snapshot()[-1]["drivers"]
+        assert isinstance(drivers, dict)
+        assert drivers["device_params"] == named
+        server.command("start")
+        argv = server.process.args
+        assert isinstance(argv, list)
+        endpoint = str(argv[argv.index("--listen") + 1])
+        # up while the rig runs: its session starts with the first status it gets
+        recorder = subprocess.Popen(
+            [sys.executable, "-m", "biartic", "record", "--rig", "recparams", "--out", str(out),
+             "--connect", endpoint],
+            env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+        )  # fmt: skip
+        try:
+            wait_until(lambda: len(list(out.glob("*.mcap"))) == 1, 60.0)
+        finally:
+            stop_process(recorder)
+    (path,) = out.glob("*.mcap")
+    assert read_session(path).metadata[SESSION_METADATA]["device_params"] == named
+
+
 def _watch_recorder(server: ServerClient) -> tuple[Collector, zenoh.Subscriber[None]]:
     collector = Collector()
     subscriber = server.session.declare_subscriber(server.keys.recorder_status, collector.add_json)

@@ -63,6 +63,10 @@ def test_a_good_file_sets_rig_params_limits_and_sim(tmp_path: Path) -> None:
         ("[motors]\nx = 1\n", "motors"),
         ("params = 3\n", "params"),
         ("[params\nkappa = 0.3\n", "file"),
+        ("[devices]\nfile = 'device-params.toml'\n", "devices.file"),
+        ("[devices]\nparams = 3\n", "devices.params"),
+        ("[devices]\nparams = ''\n", "devices.params"),
+        ("devices = 'device-params.toml'\n", "devices"),
     ],
 )
 def test_each_bad_file_names_the_file_and_field(tmp_path: Path, text: str, field: str) -> None:
@@ -92,3 +96,33 @@ def test_the_console_reads_its_name_and_pin_from_the_same_file(tmp_path: Path) -
     path.write_text('[console]\npin = "1234"\n')
     with pytest.raises(ConsoleConfigError, match=r"console.pin: unknown field"):
         load_console_config(path)
+
+
+def test_devices_params_is_a_file_beside_the_config(tmp_path: Path) -> None:
+    (tmp_path / "lab").mkdir()
+    params = tmp_path / "lab" / "device-params.toml"
+    params.write_text("[ankle]\nmotor_coulomb_Nm = 4e-3\n", encoding="utf-8")
+    spec = load_rig_config(_write(tmp_path, '[devices]\nparams = "lab/device-params.toml"\n'))
+    assert spec.device_params_file == params.resolve()
+    assert load_rig_config(_write(tmp_path, GOOD)).device_params_file is None
+
+
+def test_a_missing_devices_params_file_is_named(tmp_path: Path) -> None:
+    path = _write(tmp_path, '[devices]\nparams = "identified.toml"\n')
+    with pytest.raises(RigConfigError) as caught:
+        load_rig_config(path)
+    assert caught.value.field == "devices.params"
+    assert str(caught.value).startswith(f"{path}: devices.params: ")
+    assert str(tmp_path / "identified.toml") in str(caught.value)
+
+
+def test_a_bad_devices_params_file_names_both_files_and_its_field(tmp_path: Path) -> None:
+    params = tmp_path / "device-params.toml"
+    params.write_text("[ankle]\nmotor_coulomb_Nm = -1.0\n", encoding="utf-8")
+    path = _write(tmp_path, '[devices]\nparams = "device-params.toml"\n')
+    with pytest.raises(RigConfigError) as caught:
+        load_rig_config(path)
+    assert caught.value.field == "devices.params"
+    message = str(caught.value)
+    assert message.startswith(f"{path}: devices.params: {params}: ankle.motor_coulomb_Nm: ")
+    assert "is not positive" in message

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 from typing import NoReturn, TypeAlias
 
 
@@ -39,3 +40,16 @@ def whole_number(text: str) -> int:
         return int(text, 10)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def add_device_params_argument(parser: argparse.ArgumentParser, instead_of: str) -> None:
+    """`--device-params FILE`: a lab's own device parameters (drivers/params/
+    device_params_file.py) to design the controllers from; `instead_of` says what it
+    replaces for this command."""
+    parser.add_argument(
+        "--device-params",
+        type=Path,
+        metavar="FILE",
+        help="device parameters to design the controllers from (a file of biartic identify) "
+        f"instead of {instead_of}",
+    )

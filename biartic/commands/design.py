@@ -1,18 +1,24 @@
 """`biartic design`: the LQR designs of both actuators' torque controllers (sec. 4.3).
 
-Designed against the nominal device parameters, exactly as the control stack does before
-its loop starts; `--json` gives `SeaDesign.to_dict()` of each. Dataflow position: offline.
+Designed against the nominal device parameters, or a lab's own (`--device-params FILE`,
+drivers/params/device_params_file.py, e.g. from `biartic identify`), exactly as the
+control stack does before its loop starts; `--json` gives `SeaDesign.to_dict()` of each.
+stdout holds only the designs; which file they come from goes to stderr.
+Dataflow position: offline.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 
-from biartic.commands.arguments import Subparsers
+from biartic.commands.arguments import Subparsers, add_device_params_argument
 from drivers.params.ankle_prosthesis import AnkleProsthesisParams
 from drivers.params.bowden_actuator import BowdenActuatorParams
-from server.control.design import SeaDesign, design_sea_controller
+from drivers.params.device_params_file import DeviceParams, DeviceParamsError, load_device_params
+from server.control.design import DesignTargets, SeaDesign, design_sea_controller
 from server.control.sea_model import SeaModel
 
 
@@ -23,21 +29,37 @@ def register(subparsers: Subparsers) -> None:
         description="LQR feedforward and PI state-feedback designs, sec. 4.3 of Zeiss et al.",
     )
     parser.add_argument(
-        "--json", action="store_true", help='print one JSON object {"ankle": ..., "bowden": ...}'
+        "--json",
+        action="store_true",
+        help='print one JSON object {"ankle": ..., "bowden": ...}',
     )
+    add_device_params_argument(parser, "the nominal ones")
     parser.set_defaults(run=run)
 
 
-def nominal_designs() -> dict[str, SeaDesign]:
-    """The ankle's and the Bowden actuator's design for the nominal parameters."""
+def nominal_designs(device_params: DeviceParams | None = None) -> dict[str, SeaDesign]:
+    """The ankle's and the Bowden actuator's design for the nominal parameters, with a
+    device-parameter file's values in place of theirs."""
+    ankle, bowden = (device_params or DeviceParams()).apply(
+        AnkleProsthesisParams(), BowdenActuatorParams()
+    )
+    targets = DesignTargets()  # as the control stack asks: one in-process design for both
     return {
-        "ankle": design_sea_controller(SeaModel.ankle(AnkleProsthesisParams())),
-        "bowden": design_sea_controller(SeaModel.bowden(BowdenActuatorParams())),
+        "ankle": design_sea_controller(SeaModel.ankle(ankle), targets),
+        "bowden": design_sea_controller(SeaModel.bowden(bowden), targets),
     }
 
 
 def run(args: argparse.Namespace) -> int:
-    designs = nominal_designs()
+    file: Path | None = args.device_params
+    try:
+        device_params = load_device_params(None if file is None else file.resolve())
+    except DeviceParamsError as error:
+        print(f"biartic design: error: {error}", file=sys.stderr)
+        return 2
+    if file is not None:
+        print(f"biartic design: designed from {device_params.describe()}", file=sys.stderr)
+    designs = nominal_designs(device_params)
     if args.json:
         out = {name: design.to_dict() for name, design in designs.items()}
         print(json.dumps(out, indent=2, allow_nan=False))

@@ -3,11 +3,13 @@
     biartic server [--sim | --config RIG.toml] [--rig NAME] [--listen ENDPOINT]...
                    [--connect ENDPOINT]... [--deadman SECONDS] [--stall-limit SECONDS]
                    [--no-realtime]
-                   [--design-cache DIR]
+                   [--design-cache DIR] [--device-params FILE]
 
 The default is the embedded one: the simulated rig, Zenoh in peer mode listening on
-tcp/127.0.0.1:7447, no router. A config file's errors name the file and the field and
-exit with status 2. Dataflow position: entry point of the server process.
+tcp/127.0.0.1:7447, no router. `--device-params` names a lab's own device-parameter
+file (drivers/params/device_params_file.py) in place of the config's `[devices] params`.
+A config or device-parameter file's errors name the file and the field and exit with
+status 2. Dataflow position: entry point of the server process.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from pathlib import Path
 
 import zenoh
 
-from biartic.commands.arguments import Subparsers, finite_float
+from biartic.commands.arguments import Subparsers, add_device_params_argument, finite_float
 from contract.bus import DEFAULT_ENDPOINT, check_rig_name
+from drivers.backends import load_device_params
 from server.app import ControlServer, LoopProcessError, ServerOptions
 from server.rig_config import RigConfigError, load_rig_config
 from server.rig_loop import RigSpec
@@ -71,6 +74,7 @@ def register(subparsers: Subparsers) -> None:
         metavar="DIR",
         help="where controller designs are kept (default $XDG_CACHE_HOME/biartic/designs)",
     )
+    add_device_params_argument(parser, "the config's [devices] params or the nominal ones")
     parser.set_defaults(run=run)
 
 
@@ -99,6 +103,10 @@ def server_options(args: argparse.Namespace) -> ServerOptions:
         spec = dataclasses.replace(spec, cpu=args.cpu)
     if args.design_cache is not None:
         spec = dataclasses.replace(spec, design_cache=args.design_cache.resolve())
+    if args.device_params is not None:
+        device_params_file = args.device_params.resolve()
+        load_device_params(device_params_file)  # a bad file fails here, not in the loop
+        spec = dataclasses.replace(spec, device_params_file=device_params_file)
     listen = tuple(args.listen) if args.listen else (DEFAULT_ENDPOINT,)
     return ServerOptions(spec=spec, listen=listen, connect=tuple(args.connect))
 

@@ -4,7 +4,9 @@ Arguments become a `SimulationConfig` (whose ranges are the only ones), the run 
 `server.simulate.run_simulation`, the report `contract.report`. stdout carries only the
 report (or, with `--json`, one JSON object); progress goes to stderr. `--record FILE`
 writes the run's telemetry as a session file (recordings/format.py, mode `simulated`),
-which `biartic report` reads like any recorded session.
+which `biartic report` reads like any recorded session. `--device-params FILE` designs
+the controllers from a lab's device parameters (the simulated plant stays the nominal
+one, perturbed by `--mismatch`); `--json` and the session's metadata name the file.
 Dataflow position: entry point around the offline loop.
 """
 
@@ -17,9 +19,15 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from biartic.commands.arguments import Subparsers, finite_float, whole_number
+from biartic.commands.arguments import (
+    Subparsers,
+    add_device_params_argument,
+    finite_float,
+    whole_number,
+)
 from contract.bus import SERVER_VERSION
 from contract.report import report_lines
+from drivers.backends import DeviceParamsError, load_device_params
 from recordings.session_writer import SessionWriter
 from server.normative import ReferenceCurveError
 from server.simulate import (
@@ -119,6 +127,7 @@ def register(subparsers: Subparsers) -> None:
         action="store_true",
         help="the paper's controller without biartic's extensions (docs/control.md)",
     )
+    add_device_params_argument(parser, "the nominal ones (the simulated plant stays nominal)")
     add("--json", action="store_true", help="print one JSON object instead of the report")
     add(
         "--record",
@@ -131,7 +140,15 @@ def register(subparsers: Subparsers) -> None:
 
 
 def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SimulationConfig:
-    """The config; a value out of range exits 2 with the option named."""
+    """The config; a value out of range or a bad device-parameter file exits 2 with the
+    option named."""
+    device_params_file: Path | None = None
+    if args.device_params is not None:
+        device_params_file = args.device_params.resolve()
+        try:  # before the run, which may take minutes
+            load_device_params(device_params_file)
+        except DeviceParamsError as error:
+            parser.error(f"argument --device-params: {error}")
     try:
         return SimulationConfig(
             speed_m_s=args.speed,
@@ -145,6 +162,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
             loading_factor=args.loading_factor,
             reference_csv=args.reference_csv,
             paper_exact=args.paper_exact,
+            device_params_file=device_params_file,
         )
     except SimulationConfigError as error:
         value = error.value
@@ -165,6 +183,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         result = run_simulation(config, progress)
     except ReferenceCurveError as error:
         parser.error(f"argument --reference-csv: {error}")
+    except DeviceParamsError as error:  # the file changed since it was checked
+        parser.error(f"argument --device-params: {error}")
     finally:
         progress.close()
     if args.json:
@@ -203,6 +223,7 @@ def record_session(result: SimulationResult, path: Path) -> int:
         user_mass_kg=c.mass_kg,
         design=design,
         toe_off_phase=result.toe_off_phase,
+        device_params=result.device_params.describe(),
     )
     try:
         for start in range(0, len(result.samples), RECORD_BATCH_TICKS):

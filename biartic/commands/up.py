@@ -5,7 +5,8 @@ declares: its drivers, its name, its operator PIN) on the embedded default (Zeno
 on tcp/127.0.0.1:7447, no router), the operator console and, with `--record`, the
 recorder; prints where to look; on Ctrl-C or SIGTERM stops each child with SIGTERM
 (the server brings the rig to zero current first) and waits for it. `--headless`
-leaves the console out. A child that exits on its own stops the others.
+leaves the console out; `--device-params FILE` is checked here and passed to the
+server. A child that exits on its own stops the others.
 Dataflow position: the outermost entry point of a bench session.
 """
 
@@ -19,7 +20,7 @@ import threading
 from pathlib import Path
 from types import FrameType
 
-from biartic.commands.arguments import Subparsers, finite_float
+from biartic.commands.arguments import Subparsers, add_device_params_argument, finite_float
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 
 _STOP_TIMEOUT_S = 5.0
@@ -58,6 +59,7 @@ def register(subparsers: Subparsers) -> None:
         metavar="SECONDS",
         help="passed to the server: one wake-up this late while running latches overruns",
     )
+    add_device_params_argument(parser, "the config's [devices] params (passed to the server)")
     parser.set_defaults(run=run)
 
 
@@ -72,6 +74,12 @@ def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     server = [python, "-m", "biartic", "server", *source, "--rig", rig, "--listen", bus]
     if args.stall_limit is not None:
         server += ["--stall-limit", repr(args.stall_limit)]
+    if args.device_params is not None:
+        from drivers.backends import load_device_params  # noqa: PLC0415 (only with the option)
+
+        device_params_file = args.device_params.resolve()
+        load_device_params(device_params_file)  # a bad file fails before anything starts
+        server += ["--device-params", str(device_params_file)]
     plan = [("server", server)]
     if not args.headless:
         console = [python, "-m", "biartic", "console", "--rig", rig, "--port", str(args.port)]
