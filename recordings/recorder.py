@@ -97,6 +97,9 @@ class Recorder:
         """The rig's state as the events and statuses said."""
         self._last_seq = -1
         self._server_version = ""
+        self._device_params = ""
+        """The status's `drivers.device_params`: the device-parameter file the rig runs
+        with, for each session's metadata; empty until a status came."""
         self._error = ""
         self._failed_this_run = False
         """A session of this run failed: wait for the next start (or Record) to try again."""
@@ -186,6 +189,7 @@ class Recorder:
 
     def _on_status(self, status: Status) -> None:
         self._server_version = status.server_version
+        self._device_params = status.drivers.get("device_params", "")
         self._state = status.state
         if self._open is not None:
             self._open.writer.add_status(status)
@@ -240,6 +244,7 @@ class Recorder:
                 user_mass_kg=values.get("user_mass_kg", float("nan")),
                 design=design,
                 toe_off_phase=float(toe_off) if isinstance(toe_off, int | float) else None,
+                device_params=self._device_params,
             )
         except OSError as error:
             self._error = f"cannot write a session in {directory}: {_why(error)}"

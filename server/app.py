@@ -42,6 +42,7 @@ from contract.requests import (
     decode_command,
 )
 from contract.states import RigState
+from drivers.backends import load_device_params
 from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
 from server.description import describe_rig
 from server.loop_process import run_loop_process
@@ -117,9 +118,13 @@ class ControlServer:
         if narrower:
             raise ParamUpdateError(narrower)
         check_params(self.params, self.param_table)
-        self.description = describe_rig(AnkleProsthesisParams(), BowdenActuatorParams(), Segments())
-        """What the rig is (biartic/<rig>/description): the nominal rig until the loop
-        reports its backend's devices and segments."""
+        self.device_params = load_device_params(self.spec.device_params_file)
+        """The lab's own device parameters the loop runs with (none: the nominal ones),
+        loaded here too so that a bad file fails before the loop process starts."""
+        nominal = self.device_params.apply(AnkleProsthesisParams(), BowdenActuatorParams())
+        self.description = describe_rig(*nominal, Segments())
+        """What the rig is (biartic/<rig>/description): the nominal rig (with the device
+        parameters' file) until the loop reports its backend's devices and segments."""
         self.state = RigState.IDLE
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None
@@ -220,7 +225,7 @@ class ControlServer:
         self.fault_drills = None if faults is None else tuple(str(f) for f in faults)
         ankle, bowden, legs = capabilities["devices"]
         segments = Segments(thigh_length_m=legs.thigh_length_m, shank_length_m=legs.shank_length_m)
-        self.description = describe_rig(ankle, bowden, segments)
+        self.description = describe_rig(*self.device_params.apply(ankle, bowden), segments)
 
     def _serve(self) -> None:
         session = self._session
@@ -328,6 +333,7 @@ class ControlServer:
                 "newest_sample_age_ms": f"{age_ms:.1f}",
                 "calibrated": _CALIBRATED[self.calibration[0]],
                 "calibration": self.calibration[1],
+                "device_params": self.device_params.describe(),
                 **self._ring.bus_counts(),
             },
             telemetry_dropped=self._ring.dropped,
