@@ -15,6 +15,8 @@ import math
 
 import msgspec
 
+from contract.experiments import ExperimentInfo
+
 RIG_TYPE = "biarticular-transtibial"
 """A powered ankle prosthesis plus a Bowden cable from the thigh to the heel."""
 
@@ -124,3 +126,6 @@ class RigDescription(msgspec.Struct, frozen=True, kw_only=True):
     rig_type: str = RIG_TYPE
     geometry: RigGeometry = msgspec.field(default_factory=RigGeometry)
     plots: list[PlotGroup] = msgspec.field(default_factory=_nominal_plots)
+    experiments: list[ExperimentInfo] = msgspec.field(default_factory=list)
+    """The identification experiments it runs (`experiment` command); none: an older
+    server, or a replay."""

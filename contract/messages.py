@@ -163,6 +163,9 @@ class Status(msgspec.Struct, frozen=True, kw_only=True):
     deadman_timeout_s: float | None
     replay: ReplayInfo | None = None
     """Set only by `biartic replay`: this rig is a recording played back, not a live rig."""
+    experiment: str = ""
+    """In the experiment state: the running experiment's latest event (`step ankle-steps
+    3 of 6: ...`, or the pose it waits for); empty otherwise."""
 
 
 class Event(msgspec.Struct, frozen=True, kw_only=True):

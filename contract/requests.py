@@ -81,6 +81,19 @@ class InjectCommand(_Command, frozen=True, tag="inject"):
     fault: str
 
 
+class ExperimentCommand(_Command, frozen=True, tag="experiment"):
+    """Idle only: run an identification experiment (contract/experiments.py) with its
+    amplitude (A of the largest current step, or N of the cable's peak force; the
+    experiment's default when absent). It ends by itself, by stop or by E-STOP."""
+
+    name: str
+    amplitude: float | None = None
+
+
+class ConfirmCommand(_Command, frozen=True, tag="confirm"):
+    """The operator has taken the pose the running experiment asks for (hardware)."""
+
+
 CommandRequest = (
     StartCommand
     | StopCommand
@@ -89,6 +102,8 @@ CommandRequest = (
     | MarkerCommand
     | CalibrateCommand
     | InjectCommand
+    | ExperimentCommand
+    | ConfirmCommand
 )
 
 

@@ -23,6 +23,9 @@ class RigState(StrEnum):
     """Zero current, latched until reset."""
     FAULT = "fault"
     """Zero current after a fault, latched until reset."""
+    EXPERIMENT = "experiment"
+    """An identification experiment drives the actuators (server/experiments/); it ends
+    by itself, by stop or by E-STOP, back to idle."""
 
 
 class EventKind(StrEnum):
@@ -35,6 +38,9 @@ class EventKind(StrEnum):
     COMMAND = "command"
     CALIBRATION = "calibration"
     """A calibration's start, each offset it found, and its end or failure."""
+    EXPERIMENT = "experiment"
+    """An experiment's begin, each part and step, each rest and its end
+    (contract/experiments.py)."""
 
 
 class FaultCode(StrEnum):

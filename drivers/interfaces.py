@@ -333,6 +333,17 @@ class SimulationControls(Protocol):
         (True), or walks on from where it stopped (False)."""
         ...
 
+    @property
+    def poses(self) -> tuple[str, ...]:
+        """The poses `take_pose` accepts (contract/experiments.py, Pose)."""
+        ...
+
+    def take_pose(self, pose: str) -> None:
+        """The wearer takes a pose an identification experiment asks of the operator
+        (the foot unloaded, the cable detached, standing with the knee straight or bent)
+        or walks on (`walking`), the rig placed at rest in it; ValueError for any other."""
+        ...
+
     def truth(self) -> SimulationTruth: ...
 
     def plant_truth(self) -> dict[str, dict[str, float]]:

@@ -177,6 +177,7 @@ def test_session_files_carry_the_same_schemas() -> None:
         "stopping",
         "estop",
         "fault",
+        "experiment",
     }
 
 

@@ -27,6 +27,7 @@ from bench.viser_frames import decode_frame
 from console.app import Console, ConsoleOptions
 from contract.bus import RigKeys, zenoh_config
 from contract.description import RigDescription, Segments
+from contract.experiments import ExperimentName
 from contract.messages import TelemetrySample
 from drivers.params.ankle_prosthesis import AnkleProsthesisParams
 from drivers.params.bowden_actuator import BowdenActuatorParams
@@ -134,7 +135,9 @@ def test_the_contracts_nominal_geometry_is_the_nominal_devices_and_wearer() -> N
     """The console's fallback for a rig without a description is the nominal rig, and
     the contract's segments are the simulated wearer's."""
     nominal = describe_rig(AnkleProsthesisParams(), BowdenActuatorParams(), Segments())
-    assert RigDescription() == nominal
+    assert RigDescription(experiments=nominal.experiments) == nominal
+    assert [e.name for e in nominal.experiments] == list(ExperimentName)
+    assert RigDescription().experiments == []  # a replay, an older server: none to run
     wearer = WearerParams()
     assert (Segments().thigh_length_m, Segments().shank_length_m) == (
         wearer.thigh_length_m,

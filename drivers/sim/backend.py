@@ -34,7 +34,7 @@ from drivers.interfaces import (
     WearerGait,
 )
 from drivers.sim.faults import FaultyDevices, InjectedFault
-from drivers.sim.rig import SimRigConfig, SimulatedRig
+from drivers.sim.rig import POSES, SimRigConfig, SimulatedRig
 from drivers.sim.wearer_params import WearerParams
 
 
@@ -176,6 +176,13 @@ class SimulatedBackend:
 
     def hold_reference_pose(self, hold: bool) -> None:
         self.rig.hold_reference_pose(hold)
+
+    @property
+    def poses(self) -> tuple[str, ...]:
+        return POSES
+
+    def take_pose(self, pose: str) -> None:
+        self.rig.take_pose(pose)
 
     def plant_truth(self) -> dict[str, dict[str, float]]:
         true = self.rig.true_params

@@ -49,6 +49,7 @@ class BiarticularPlant:
         "bowden_force_N",
         "bowden_motor_angle_rad",
         "bowden_motor_velocity_rad_s",
+        "cable_attached",
         "params",
         "prosthesis_torque_Nm",
         "substeps",
@@ -95,6 +96,8 @@ class BiarticularPlant:
         self.alpha_velocity_rad_s = 0.0
         self.prosthesis_torque_Nm = 0.0
         self.bowden_force_N = 0.0
+        self.cable_attached = True
+        """False: the cable is detached at the heel and carries no force (F_B = 0)."""
 
     def settle(self, alpha_rad: float, knee_angle_rad: float, cable_slack_m: float) -> None:
         """Place the rig at rest: zero spring torque, the cable `cable_slack_m` slack."""
@@ -142,12 +145,13 @@ class BiarticularPlant:
         tanh = math.tanh
         cos = math.cos
         eps = _COULOMB_SMOOTHING_rad_s
+        attached = self.cable_attached
         for k in range(n):
             t = (k + 0.5) * h
             knee = knee_angle_rad + knee_velocity_rad_s * t
             M_P = kP * (qP * phiP + al)
             dx = qB * phiB - (rK * knee - rA * al)
-            F = (aB * dx + bB) * dx if dx > 0.0 else 0.0
+            F = (aB * dx + bB) * dx if dx > 0.0 and attached else 0.0
             accP = (drive_P - dP * wP - McP * tanh(wP / eps) - qP * M_P) / JP
             accB = (drive_B - dB * wB - McB * tanh(wB / eps) - qB * F) / JB
             if stance:
@@ -176,4 +180,4 @@ class BiarticularPlant:
         knee_end = knee_angle_rad + knee_velocity_rad_s * dt_s
         self.prosthesis_torque_Nm = kP * (qP * phiP + al)
         dx = qB * phiB - (rK * knee_end - rA * al)
-        self.bowden_force_N = (aB * dx + bB) * dx if dx > 0.0 else 0.0
+        self.bowden_force_N = (aB * dx + bB) * dx if dx > 0.0 and attached else 0.0

@@ -47,6 +47,17 @@ _BOWDEN_IDENTIFIED = (
 """The identified (not CAD-exact) parameters that `mismatch` perturbs; gear ratios and
 lever arms come from CAD and are left exact."""
 
+POSES = (
+    "walking",
+    "foot-unloaded",
+    "cable-detached",
+    "standing-knee-straight",
+    "standing-knee-bent",
+)
+"""The poses a simulated wearer takes for an experiment (contract/experiments.py, Pose)."""
+BENT_KNEE_rad = math.radians(40.0)
+"""The paper's bent-leg condition: 140 deg between thigh and shank (sec. 3.2)."""
+
 _P = TypeVar("_P", AnkleProsthesisParams, BowdenActuatorParams)
 
 
@@ -141,8 +152,31 @@ class SimulatedRig:
         unloaded and the cable slack, as at the start, so the step leaves no transient."""
         w = self.wearer
         w.hold(hold)
+        self.plant.cable_attached = True
         slack_m = self.config.initial_cable_slack_m
         self.plant.settle(w.ankle_angle_kin_rad, w.knee_angle_rad, slack_m)
+        self.ankle_drive.reset_encoder(self.plant.ankle_motor_angle_rad)
+        self.bowden_drive.reset_encoder(self.plant.bowden_motor_angle_rad)
+
+    def take_pose(self, pose: str) -> None:
+        """The wearer takes one of `POSES` for an identification experiment, and the rig
+        is placed at rest in it (as `hold_reference_pose` does): `walking` walks on,
+        `foot-unloaded` holds the foot off the ground free to move, `cable-detached`
+        stands with the cable off the heel, `standing-knee-straight` and
+        `standing-knee-bent` stand on the foot with the knee extended or flexed by
+        `BENT_KNEE_rad`. The cable is detached for the first two, attached otherwise."""
+        if pose not in POSES:
+            raise ValueError(f"pose must be one of {', '.join(POSES)}, not {pose!r}")
+        w = self.wearer
+        if pose == "walking":
+            w.hold(False)
+        else:
+            knee = BENT_KNEE_rad if pose == "standing-knee-bent" else 0.0
+            w.stand(knee, foot_on_ground=pose != "foot-unloaded")
+        self.plant.cable_attached = pose not in ("foot-unloaded", "cable-detached")
+        self.plant.settle(
+            w.ankle_angle_kin_rad, w.knee_angle_rad, self.config.initial_cable_slack_m
+        )
         self.ankle_drive.reset_encoder(self.plant.ankle_motor_angle_rad)
         self.bowden_drive.reset_encoder(self.plant.bowden_motor_angle_rad)
 

@@ -122,10 +122,17 @@ class SimulatedWearer:
     def hold(self, hold: bool) -> None:
         """Stand still with the knee extended, the shank vertical and the foot neutral on
         the ground carrying no weight (True); walk on from the held phase (False)."""
-        self.holding = hold
-        if not hold:
+        if hold:
+            self.stand(0.0, foot_on_ground=True)
+        else:
+            self.holding = False
             self._evaluate()
-            return
+
+    def stand(self, knee_angle_rad: float, *, foot_on_ground: bool) -> None:
+        """Stand still, the shank vertical and the knee flexed by `knee_angle_rad` (the
+        thigh inclined as much), the foot neutral on the ground carrying no weight or
+        held off it, free to move; the phase is held until `hold(False)`."""
+        self.holding = True
         for name in (
             "thigh_angle_rad",
             "thigh_velocity_rad_s",
@@ -140,7 +147,9 @@ class SimulatedWearer:
             "load_moment_Nm",
         ):
             setattr(self, name, 0.0)
-        self.stance = True
+        self.knee_angle_rad = knee_angle_rad
+        self.thigh_angle_rad = knee_angle_rad
+        self.stance = foot_on_ground
 
     def change_gait(self, gait: WearerGait) -> None:
         """Walk a new gait (e.g. another treadmill speed) from the next heel strike on."""
