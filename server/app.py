@@ -35,6 +35,7 @@ from contract.queries import answer
 from contract.requests import (
     CommandRequest,
     EstopCommand,
+    ExperimentCommand,
     InjectCommand,
     MarkerCommand,
     RequestError,
@@ -126,6 +127,8 @@ class ControlServer:
         """What the rig is (biartic/<rig>/description): the nominal rig (with the device
         parameters' file) until the loop reports its backend's devices and segments."""
         self.state = RigState.IDLE
+        self.experiment = ""
+        """The running experiment's latest event (`Status.experiment`)."""
         self.faults: list[str] = []
         self._pump: TelemetryPump | None = None
         self._alive: zenoh.LivelinessToken | None = None
@@ -338,6 +341,7 @@ class ControlServer:
             },
             telemetry_dropped=self._ring.dropped,
             consoles=live,
+            experiment=self.experiment,
             deadman_timeout_s=timeout,
         )
 
@@ -374,6 +378,10 @@ class ControlServer:
             self.faults.append(event.detail)
         if event.kind == "state" and event.state == "idle":
             self.faults = []
+        if event.kind == "experiment":
+            self.experiment = event.detail
+        if event.state is not RigState.EXPERIMENT:
+            self.experiment = ""
 
     # queries ----------------------------------------------------------------------------
 
@@ -407,6 +415,9 @@ class ControlServer:
             self._ring.request(ESTOP_REQUESTS)
         if isinstance(request, InjectCommand):
             return self._inject(request, who)
+        if isinstance(request, ExperimentCommand):
+            message = ("experiment", request.name, request.amplitude, who)
+            return self._loop_reply(self._ask_loop(message))
         text = request.text if isinstance(request, MarkerCommand) else ""
         return self._loop_reply(self._ask_loop(("command", command_name(request), who, text)))
 

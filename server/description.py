@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from contract.description import RIG_TYPE, RigDescription, RigGeometry, Segments, plot_groups
 from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
+from server.experiments.catalogue import EXPERIMENTS
 
 
 def describe_rig(
@@ -28,4 +29,5 @@ def describe_rig(
             segments=segments,
         ),
         plots=plot_groups(bowden.ankle_lever_arm_m),
+        experiments=list(EXPERIMENTS.values()),
     )

@@ -143,6 +143,10 @@ def _handle(loop: RigLoop, message: object, outbox: Connection) -> bool:
         _, _, name, who, text = message
         result = loop.command(name, who, text)
         outbox.send(("reply", request_id, result.ok, result.error, str(loop.state), loop.seq))
+    elif kind == "experiment":
+        _, _, name, amplitude, who = message
+        result = loop.experiment(str(name), None if amplitude is None else float(amplitude), who)
+        outbox.send(("reply", request_id, result.ok, result.error, str(loop.state), loop.seq))
     elif kind == "params":
         change: ParamChange = message[2]
         loop.change_params(change)

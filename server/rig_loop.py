@@ -31,6 +31,7 @@ from pathlib import Path
 import msgspec
 
 from contract.design import ControllerDesign
+from contract.experiments import ExperimentName
 from contract.messages import Event, TelemetrySample
 from contract.states import EventKind, FaultCode, RigState
 from drivers.backends import (
@@ -38,6 +39,7 @@ from drivers.backends import (
     CanConfig,
     SimSettings,
     calibration_path,
+    load_device_params,
     open_backend,
 )
 from drivers.interfaces import DriverNotAnsweringError, RigBackend, WearerGait
@@ -45,13 +47,16 @@ from server.calibration import CalibrationLimits, Calibrator
 from server.clock import Tick
 from server.control.design_cache import DesignCache
 from server.control.design_summary import controller_design
+from server.experiments.catalogue import EXPERIMENTS, amplitude_refusal, experiment_names
+from server.experiments.context import ExperimentContext
+from server.experiments.runner import ExperimentRunner
 from server.normative import ankle_reference, normative_curves
 from server.params import PARAM_TABLE, ControlParams, ParamTable, params_as_dict
 from server.reference import ReferenceTable
 from server.safety import SafetyGate, SafetyLimits
 from server.stack import ControllerKind, ControlStack
 
-COMMANDS = ("start", "stop", "estop", "reset", "marker", "calibrate")
+COMMANDS = ("start", "stop", "estop", "reset", "marker", "calibrate", "experiment", "confirm")
 NOT_CALIBRATED = (
     "start refused: the rig is not calibrated; send calibrate with the cable slack, the "
     "shank still and the foot in the reference pose"
@@ -91,6 +96,12 @@ class RigSpec:
     (`RIG.calibration.toml`); None: in memory only."""
     calibration: CalibrationLimits = field(default_factory=CalibrationLimits)
     """How long a calibration collects and how still the rig must be."""
+    device_params_file: Path | None = None
+    """A lab's own device parameters (drivers/params/device_params_file.py), in place of
+    the backend's nominal ones in what the controllers are designed from and what the
+    sensing and the gate believe; None: the nominal ones. The server checks it at
+    start-up, so a bad file fails before the loop process starts; the loop reads it
+    again before it opens the backend."""
 
     @property
     def calibration_file(self) -> CalibrationFile | None:
@@ -142,6 +153,7 @@ class RigLoop:
         p = spec.params
         curves = normative_curves(p.gait_speed_m_s)
         self._toe_off_phase = curves.toe_off_phase
+        device_params = load_device_params(spec.device_params_file)  # before any backend
         if backend is None:
             settings = SimSettings(
                 seed=spec.seed,
@@ -160,10 +172,13 @@ class RigLoop:
             enable_when_built = False
         self.backend = backend
         self.designs = DesignCache(spec.design_cache)
+        ankle, bowden = device_params.apply(backend.ankle, backend.bowden)
+        self.ankle, self.bowden = ankle, bowden
+        """The device parameters the controllers, the gate and the experiments work with."""
         self.stack = ControlStack(
             backend.devices,
-            backend.ankle,
-            backend.bowden,
+            ankle,
+            bowden,
             p,
             ReferenceTable(ankle_reference(p.gait_speed_m_s)),
             curves.stride_time_s,
@@ -172,13 +187,15 @@ class RigLoop:
         )
         self.gate = SafetyGate(
             spec.limits,
-            backend.ankle,
-            backend.ankle.current_limit_A,
-            backend.bowden.current_limit_A,
+            ankle,
+            ankle.current_limit_A,
+            bowden.current_limit_A,
             spec.period_s,
         )
         self.stack.start()
         self.state = RigState.IDLE
+        self.experiment_runner: ExperimentRunner | None = None
+        """The experiment of the `experiment` state; None in every other."""
         self.faults: list[str] = []
         self.target = params_as_dict(p)
         self.applied = dict(self.target)
@@ -221,6 +238,7 @@ class RigLoop:
             "stop": self._stop,
             "reset": self._reset,
             "calibrate": self._calibrate,
+            "confirm": self._confirm,
         }.get(name)
         if handler is None:
             return CommandResult(False, f"unknown command {name!r} (known: {', '.join(COMMANDS)})")
@@ -231,25 +249,80 @@ class RigLoop:
         if state is not RigState.IDLE:
             why = ": reset first" if state in (RigState.ESTOP, RigState.FAULT) else ""
             return CommandResult(False, f"start refused in state {state}{why}")
-        if self.calibrator.running:
-            return CommandResult(False, "start refused: a calibration is running")
-        stale_after_s = self.spec.limits.stale_after_s
-        if not self.oldest_sample_age_s <= stale_after_s:
-            return CommandResult(
-                False,
-                f"start refused: {self.oldest_sample_device}'s newest sample is "
-                f"{self.oldest_sample_age_s * 1e3:.1f} ms old (limit {stale_after_s * 1e3:.1f} ms)",
-            )
-        calibration = self.backend.calibration
-        if calibration is not None and not calibration.calibrated:
-            return CommandResult(False, NOT_CALIBRATED)
+        refusal = self._not_ready("start")
+        if refusal:
+            return CommandResult(False, refusal)
         self.stack.start()
         self.gate.output_scale = 0.0  # fades in over stop_ramp_s: no torque step at start
         self.gate.enabled = True
         self._enter(RigState.RUNNING, f"start by {who}")
         return CommandResult(True)
 
+    def _not_ready(self, what: str) -> str:
+        """Why the rig may not drive its actuators now (from idle); empty if it may."""
+        if self.calibrator.running:
+            return f"{what} refused: a calibration is running"
+        stale_after_s = self.spec.limits.stale_after_s
+        if not self.oldest_sample_age_s <= stale_after_s:
+            return (
+                f"{what} refused: {self.oldest_sample_device}'s newest sample is "
+                f"{self.oldest_sample_age_s * 1e3:.1f} ms old (limit {stale_after_s * 1e3:.1f} ms)"
+            )
+        calibration = self.backend.calibration
+        if calibration is not None and not calibration.calibrated:
+            return NOT_CALIBRATED.replace("start", what, 1)
+        return ""
+
+    def experiment(self, name: str, amplitude: float | None, who: str) -> CommandResult:
+        """Idle only: run an identification experiment (server/experiments/); it is
+        announced by events and ends by itself, by stop or by E-STOP."""
+        try:
+            info = EXPERIMENTS[ExperimentName(name)]
+        except ValueError:
+            return CommandResult(
+                False, f"unknown experiment {name[:64]!r} (known: {experiment_names()})"
+            )
+        state = self.state
+        if state is not RigState.IDLE:
+            why = "reset first" if state in (RigState.ESTOP, RigState.FAULT) else "stop first"
+            return CommandResult(False, f"{name} refused in state {state}: {why}")
+        value = info.amplitude_default if amplitude is None else float(amplitude)
+        refusal = amplitude_refusal(info, value) or self._not_ready(name)
+        if refusal:
+            return CommandResult(False, refusal)
+        stack = self.stack
+
+        def emit(detail: str, numbers: dict[str, float] | None) -> None:
+            self._event("experiment", detail, new=numbers, who=who)
+
+        context = ExperimentContext(
+            info.name,
+            stack.sensors.frame,
+            self.spec.period_s,
+            self.ankle,
+            self.bowden,
+            stack.ankle_controller,
+            emit,
+        )
+        self.gate.output_scale = 1.0  # a step is a step: no fade-in
+        self.gate.enabled = True
+        self._enter(RigState.EXPERIMENT, f"{name} by {who}")
+        self.experiment_runner = ExperimentRunner(
+            info, value, context, self.backend.simulation, emit
+        )
+        return CommandResult(True)
+
+    def _confirm(self, who: str) -> CommandResult:
+        runner = self.experiment_runner
+        if self.state is not RigState.EXPERIMENT or runner is None:
+            return CommandResult(False, f"confirm refused in state {self.state}: no experiment")
+        refusal = runner.confirm(who)
+        return CommandResult(not refusal, refusal)
+
     def _stop(self, who: str) -> CommandResult:
+        if self.state is RigState.EXPERIMENT:
+            self._enter(RigState.IDLE, f"stop by {who}", ended=f"stopped by {who}")
+            return CommandResult(True)
         if self.state is RigState.RUNNING:
             self._enter(RigState.STOPPING, f"stop by {who}")
         elif self.state is not RigState.STOPPING:
@@ -360,7 +433,7 @@ class RigLoop:
             age_s, device, missed_ticks = sensors.oldest_sample(backend.now_ns())
             self.oldest_sample_age_s = age_s
             self.oldest_sample_device = device
-            moving = self.state is RigState.RUNNING or self.state is RigState.STOPPING
+            moving = self.state in _MOVING
             # overruns and stale readings matter while currents flow; idle, a late tick or
             # a late frame harms nothing, and start is refused while a device is stale
             code = gate.check(
@@ -376,8 +449,17 @@ class RigLoop:
                 code, detail = FaultCode(reported.code), reported.detail
             if code is not None and self.state not in (RigState.FAULT, RigState.ESTOP):
                 self.fault(code, detail)
-            # compute both currents; the stack writes nothing
-            prosthesis_A, bowden_A = stack.compute(tick.t_s, frame)
+            # compute both currents (the stack, or an experiment); neither writes
+            runner = self.experiment_runner
+            if runner is None:
+                prosthesis_A, bowden_A = stack.compute(tick.t_s, frame)
+            else:
+                (prosthesis_A, bowden_A), ended = runner.compute(frame)
+                stack.report_experiment(
+                    runner.ctx.prosthesis_torque_des_Nm, runner.ctx.bowden_force_des_N
+                )
+                if ended is not None:  # before the write: this tick writes zero
+                    self._enter(RigState.IDLE, f"{runner.info.name} {ended}")
             # limit: enable, start and stop ramps, end-stop ramps, saturation
             self._advance_ramp()
             prosthesis_A, bowden_A = gate.apply(prosthesis_A, bowden_A, frame)
@@ -430,9 +512,14 @@ class RigLoop:
         self.stack.set_params(ControlParams(**self.applied))
         self.applied_changed = True
 
-    def _enter(self, state: RigState, why: str) -> None:
+    def _enter(self, state: RigState, why: str, ended: str = "") -> None:
+        """`ended`: how a running experiment ended, when this leaves it (else `why`)."""
         if state in (RigState.ESTOP, RigState.FAULT, RigState.IDLE):
             self.gate.enabled = False  # the next write is zero
+        runner = self.experiment_runner
+        if runner is not None and state is not RigState.EXPERIMENT:
+            self.experiment_runner = None
+            runner.end(ended or f"aborted: {why}")
         previous = self.state
         self.state = state
         if previous is not state:
@@ -479,6 +566,10 @@ class RigLoop:
                 state=self.state,
             )
         )
+
+
+_MOVING = (RigState.RUNNING, RigState.STOPPING, RigState.EXPERIMENT)
+"""The states in which currents flow: overruns and stale readings matter."""
 
 
 def bring_up(backend: RigBackend, *, enable: bool = True) -> None:

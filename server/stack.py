@@ -316,6 +316,10 @@ class ControlStack:
         self._reported = (phase, m_ref, prosthesis_des, bowden_des, kappa)
         return i_ankle, i_bowden
 
+    def report_experiment(self, prosthesis_torque_des_Nm: float, bowden_force_des_N: float) -> None:
+        """In an experiment the stack computes nothing; `sample` reports these instead."""
+        self._reported = (0.0, 0.0, prosthesis_torque_des_Nm, bowden_force_des_N, self.params.kappa)
+
     def sample(
         self, tick: Tick, f: SensorFrame, prosthesis_current_A: float, bowden_current_A: float
     ) -> TelemetrySample:
