@@ -3,7 +3,7 @@
 Zenoh callbacks only queue what arrives (telemetry_batch, status, events); one writer
 thread takes it from the queue, decides where sessions begin and end, and writes them
 (recordings/session_writer.py), so no callback ever waits for the disk. A session
-starts at the tick of the `running` state event and ends at the tick of the next
+starts at the tick of the `running` (or `experiment`) state event and ends at the tick of the next
 `idle`, `estop` or `fault` one (the stop's ramp-down is in it); the ticks that arrive
 before the event that opens the session are kept from a two-second pre-roll. With
 `continuous` one file spans the recorder's whole run instead.
@@ -51,6 +51,8 @@ PREROLL_TICKS = 2000
 STATUS_PERIOD_S = 0.5
 QUERY_TIMEOUT_S = 2.0
 _ENDS = ("idle", "estop", "fault")
+_STARTS = ("running", "experiment")
+"""A session begins when the rig starts to move: walking, or an identification experiment."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,7 +196,7 @@ class Recorder:
         if self._open is not None:
             self._open.writer.add_status(status)
         elif (
-            status.state == "running"
+            status.state in _STARTS
             and self._controls.armed
             and not self.options.continuous
             and not self._failed_this_run
@@ -204,7 +206,7 @@ class Recorder:
     def _on_event(self, event: Event) -> None:
         if event.kind == "state" and event.state is not None:
             self._state = event.state
-            if event.state == "running":
+            if event.state in _STARTS:
                 self._failed_this_run = False  # a new start: try again
         session = self._open
         if session is not None:
@@ -217,7 +219,7 @@ class Recorder:
                     self._close(event.state if event.state != "idle" else "stopped")
         elif (
             event.kind == "state"
-            and event.state == "running"
+            and event.state in _STARTS
             and self._controls.armed
             and not self.options.continuous
         ):
@@ -363,7 +365,9 @@ class Recorder:
         self._failed_this_run = False
         with c.lock:
             c.armed = on
-            if on and (self.options.continuous or self._state in ("running", "stopping")):
+            if on and (
+                self.options.continuous or self._state in ("running", "stopping", "experiment")
+            ):
                 c.open_now = True
             c.close_now = not on
         return ""
