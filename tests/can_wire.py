@@ -106,11 +106,17 @@ class EmulatedCanRig:
     """The two drives and four sensor nodes of `config`, with a simulated world."""
 
     def __init__(
-        self, config: CanConfig, seed: int = 1, drives: tuple[str, ...] | None = None
+        self,
+        config: CanConfig,
+        seed: int = 1,
+        drives: tuple[str, ...] | None = None,
+        mismatch: float = 0.0,
     ) -> None:
-        """`drives`: the drives that are on the bus (None: all configured)."""
+        """`drives`: the drives that are on the bus (None: all configured); `mismatch`:
+        of the world's plant (SimRigConfig)."""
         self.config = config
-        self.world = SimulatedRig(SimRigConfig(seed=seed), normative_curves(1.0))
+        world_config = SimRigConfig(seed=seed, mismatch=mismatch)
+        self.world = SimulatedRig(world_config, normative_curves(1.0))
         self.codecs = load_sensor_codecs(config)
         self.master_buses: dict[str, WireBus] = {}
         self.node_buses: dict[str, can.BusABC] = {}
