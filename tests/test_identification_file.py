@@ -155,7 +155,10 @@ def test_a_stopped_experiment_is_fitted_from_its_steps_and_says_so(
     ("argv", "message"),
     [
         (["identify", "/nonexistent/x.mcap"], "No such file or directory"),
-        (["identify"], "the following arguments are required: FILE"),
+        (["identify"], "give either FILE or --experiment NAME|all"),
+        (["identify", "x.mcap", "--experiment", "all"], "give either FILE or --experiment"),
+        (["identify", "--experiment", "ankle-jumps"], "--experiment must be one of all, ankle"),
+        (["identify", "--experiment", "all", "--rig", "no/slash"], "rig"),
     ],
 )
 def test_argument_and_file_errors_exit_2(

@@ -48,7 +48,8 @@ TRUTH_KEYS = (
 )
 """The metrics of the simulator's truth: in `biartic simulate`'s output, never in a report."""
 RUN_KEYS = (
-    "config", "realtime_factor", "wall_time_s", "reference_source", "designs", "plant_truth"
+    "config", "realtime_factor", "wall_time_s", "reference_source", "designs", "plant_truth",
+    "device_params",
 )  # fmt: skip
 """What `biartic simulate --json` says about the run rather than the walk's metrics."""
 PNG_SHAPE = (round(FIGURE_SIZE_IN[1] * FIGURE_DPI), round(FIGURE_SIZE_IN[0] * FIGURE_DPI), 4)
