@@ -29,6 +29,7 @@ from pathlib import Path
 import can
 import cantools.database
 
+from bench.sections import replace_section
 from bench.stats import Percentiles
 from drivers.can.config import CanConfig, load_can_config
 from drivers.can.hub import CanHub
@@ -306,17 +307,6 @@ def can_lines(r: CanCycleResult) -> list[str]:
         "times that. "
         f"Load average (1, 5, 15 min) {before} at the start, {after} at the end.",
     ]  # fmt: skip
-
-
-def replace_section(text: str, section: list[str]) -> str:
-    """BENCHMARKS.md with this section in place of its previous one, or appended."""
-    lines = text.rstrip("\n").split("\n")
-    start = next((i for i, line in enumerate(lines) if line == HEADING), None)
-    if start is None:
-        return "\n".join([*lines, "", *section]) + "\n"
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    after = lines[end:]
-    return "\n".join([*lines[:start], *section, *([""] if after else []), *after]) + "\n"
 
 
 def main() -> int:

@@ -54,7 +54,8 @@ def measure(quick: bool = False, say: Callable[[str], None] = print) -> CanRigRe
 
 def main(argv: list[str] | None = None) -> int:
     """Measure, and put §8 into BENCHMARKS.md in place of its previous one."""
-    from bench.report_can_rig import can_rig_lines, replace_section  # noqa: PLC0415 (a cycle)
+    from bench.report_can_rig import can_rig_lines  # noqa: PLC0415 (a cycle)
+    from bench.sections import replace_section  # noqa: PLC0415
 
     parser = argparse.ArgumentParser(prog="python -m bench.can_rig", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="seconds instead of minutes")

@@ -316,14 +316,3 @@ def can_rig_lines(r: CanRigResult) -> list[str]:
         "",
         *_loop_lines(r),
     ]
-
-
-def replace_section(text: str, section: list[str]) -> str:
-    """BENCHMARKS.md with this section in place of its previous one, or appended."""
-    lines = text.rstrip("\n").split("\n")
-    start = next((i for i, line in enumerate(lines) if line == HEADING), None)
-    if start is None:
-        return "\n".join([*lines, "", *section]) + "\n"
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    after = lines[end:]
-    return "\n".join([*lines[:start], *section, *([""] if after else []), *after]) + "\n"

@@ -141,14 +141,3 @@ def startup_lines(r: StartupResult) -> list[str]:
         f"- The console page within {TARGET_PAGE_S:g} s of `biartic up`: "
         f"{_met(page.high <= TARGET_PAGE_S)} (max {page.high:.2f} s, median {page.median:.2f} s).",
     ]
-
-
-def replace_section(text: str, section: list[str]) -> str:
-    """BENCHMARKS.md with this section in place of its previous one, or appended."""
-    lines = text.rstrip("\n").split("\n")
-    start = next((i for i, line in enumerate(lines) if line == HEADING), None)
-    if start is None:
-        return "\n".join([*lines, "", *section]) + "\n"
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    after = lines[end:]
-    return "\n".join([*lines[:start], *section, *([""] if after else []), *after]) + "\n"

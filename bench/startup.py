@@ -348,7 +348,8 @@ def measure(say: Callable[[str], None] = print) -> StartupResult:
 
 def main() -> int:
     """Measure, and put this section into BENCHMARKS.md in place of its previous one."""
-    from bench.report_startup import replace_section, startup_lines  # noqa: PLC0415 (a cycle)
+    from bench.report_startup import startup_lines  # noqa: PLC0415 (a cycle)
+    from bench.sections import replace_section  # noqa: PLC0415
 
     result = measure(lambda message: print(f"bench: {message}", file=sys.stderr, flush=True))
     path = Path(__file__).resolve().parents[1] / "BENCHMARKS.md"

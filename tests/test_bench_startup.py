@@ -5,7 +5,8 @@ and its verdicts follow the numbers. No timings here: bench/startup.py measures 
 from __future__ import annotations
 
 from bench.background import Background
-from bench.report_startup import HEADING, replace_section, startup_lines
+from bench.report_startup import HEADING, startup_lines
+from bench.sections import replace_section
 from bench.startup import ImportTime, Start, StartupResult, UpStart
 from bench.stats import Spread
 
