@@ -46,7 +46,18 @@ RULES = (
     Rule("console", allowed=(*CONTRACT, "identification", "recordings.session_reader")),
     Rule("recordings", allowed=CONTRACT),
     Rule("identification", allowed=("contract", "recordings", "drivers.params")),
-    Rule("bench", allowed=("contract", "drivers", "server", "console", "recordings", "bench")),
+    Rule(
+        "bench",
+        allowed=(
+            "contract",
+            "drivers",
+            "server",
+            "console",
+            "recordings",
+            "identification",
+            "bench",
+        ),
+    ),
 )
 """bench may use anything but the command line: it starts that as a process."""
 
