@@ -148,11 +148,14 @@ class EmulatorProcess(StderrLines):
 
 @contextlib.contextmanager
 def running_emulator(
-    files: RigFiles, *faults: str, refuse: tuple[str, ...] = ()
+    files: RigFiles,
+    *faults: str,
+    refuse: tuple[str, ...] = (),
+    extra: tuple[str, ...] = (),
 ) -> Iterator[EmulatorProcess]:
     """`biartic emulate` on the files' emulator config with its log, until the block ends
     (stopped by SIGTERM: the log is whole after it); each of `faults` is a
-    `NODE:KIND@SECONDS`, each of `refuse` a `DRIVE:INDEX:SUB`."""
+    `NODE:KIND@SECONDS`, each of `refuse` a `DRIVE:INDEX:SUB`; `extra`: more arguments."""
     argv = [
         sys.executable, "-m", "biartic", "emulate", "--config", str(files.emulator_config),
         "--log", str(files.log),
@@ -161,6 +164,7 @@ def running_emulator(
         argv += ["--fault", fault]
     for refusal in refuse:
         argv += ["--refuse", refusal]
+    argv += extra
     # the emulator takes real-time priority off the loop's CPU itself (biartic emulate)
     emulator = EmulatorProcess(subprocess.Popen(argv, stderr=subprocess.PIPE))
     try:
@@ -275,11 +279,13 @@ class RigSession:
 
 
 @contextlib.contextmanager
-def running_rig_server(files: RigFiles, stderr: Path) -> Iterator[RigSession]:
-    """`biartic server --config` on the files' server config, and a client subscribed to
-    its telemetry (every tick), events and status before the server is up (so it hears
-    the first events), until the block ends."""
-    port = free_port()
+def running_rig_server(
+    files: RigFiles, stderr: Path, port: int | None = None
+) -> Iterator[RigSession]:
+    """`biartic server --config` on the files' server config (on `port`, else a free
+    one), and a client subscribed to its telemetry (every tick), events and status before
+    the server is up (so it hears the first events), until the block ends."""
+    port = free_port() if port is None else port
     argv = server_argv(files.rig, port, "--config", str(files.server_config))
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     with stderr.open("wb") as sink:

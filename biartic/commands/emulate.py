@@ -1,5 +1,5 @@
 """`biartic emulate --config RIG.toml [--log FILE.log] [--fault NODE:KIND@SECONDS]...
-[--refuse DRIVE:INDEX:SUB]...`
+[--refuse DRIVE:INDEX:SUB]... [--follow-poses [--connect ENDPOINT]...]`
 
 The CAN rig of a RIG.toml, emulated on this machine: the simulated world of
 `drivers = "sim"` (its `[sim]` seed and mismatch, the `[params]` user mass and gait
@@ -9,12 +9,16 @@ drives and sensor nodes of the `[can]` table, on the hubs of its channels
 and stands still without one. stderr says when the hubs are up, when the first SYNC
 came, when each fault struck, and at the end how fast SYNCs were answered; SIGINT or
 SIGTERM ends it with status 0, the log closed. A bad argument or config exits with 2,
-naming it. Dataflow position: entry point around the emulated rig.
+naming it. With `--follow-poses` the emulated wearer does what an operator is asked
+before each part of an identification experiment: it reads the server's events and
+takes the pose, and walks on when the experiment ends (the operator still confirms).
+Dataflow position: entry point around the emulated rig.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import sys
@@ -24,12 +28,16 @@ from types import FrameType
 from typing import TYPE_CHECKING
 
 from biartic.commands.arguments import Subparsers
+from contract.bus import DEFAULT_ENDPOINT
 from drivers.backends import SimSettings
 from drivers.can.config import DRIVE_ROLES, NODE_NAMES, CanConfig, CanConfigError, load_can_config
 from drivers.can.emulator.fault_schedule import FORMAT, KINDS, ScheduledFault, parse_fault
 from drivers.can.hub_protocol import HubError
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    from drivers.can.emulator.runner import Emulator
     from drivers.can.sensor_codecs import SensorCodec
 
 PREFIX = "biartic emulate:"
@@ -89,6 +97,20 @@ def register(subparsers: Subparsers) -> None:
         help="the wearer walks from the first SYNC; by default it stands in the reference "
         "pose of a calibration until a drive first carries a current, so the rig can be "
         "calibrated and the walk begins with start",
+    )
+    add(
+        "--follow-poses",
+        action="store_true",
+        help="the wearer takes each pose an identification experiment asks of the operator "
+        "(the server's experiment events, read on the bus) and walks on at its end; the "
+        "operator still confirms, as on hardware",
+    )
+    add(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"with --follow-poses: the Zenoh endpoint of the server or a router (default "
+        f"{DEFAULT_ENDPOINT}); repeatable",
     )
     parser.set_defaults(run=run)
 
@@ -175,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with Emulator(settings, _say) as emulator:
+        with Emulator(settings, _say) as emulator, _following(args, name, emulator):
             _say(emulator.ready_line())
             emulator.run(lambda: bool(stops))
             _say(emulator.summary_line())
@@ -189,6 +211,50 @@ def run(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+@contextlib.contextmanager
+def _following(args: argparse.Namespace, rig: str, emulator: Emulator) -> Iterator[None]:
+    """With --follow-poses: a bus client that hands the emulator each pose the server
+    asks the operator for (`pose NAME P of N: POSE: ...`), and `walking` at an `end`."""
+    if not args.follow_poses:
+        yield
+        return
+    import msgspec  # noqa: PLC0415
+    import zenoh  # noqa: PLC0415
+
+    from contract.bus import RigKeys, zenoh_config  # noqa: PLC0415
+    from contract.experiments import (  # noqa: PLC0415
+        ExperimentPhase,
+        Pose,
+        parse_experiment_detail,
+    )
+    from contract.messages import Event  # noqa: PLC0415
+
+    def on_event(sample: zenoh.Sample) -> None:
+        try:
+            event = msgspec.json.decode(sample.payload.to_bytes(), type=Event)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        parsed = parse_experiment_detail(event.detail) if event.kind == "experiment" else None
+        if parsed is None:
+            return
+        if parsed[0] is ExperimentPhase.END:
+            emulator.poses.put(Pose.WALKING)
+        elif parsed[0] is ExperimentPhase.POSE and event.detail.endswith("confirm when ready"):
+            pose = event.detail.split(": ")[1]
+            if pose in set(Pose):
+                emulator.poses.put(pose)
+
+    connect = list(args.connect or (DEFAULT_ENDPOINT,))
+    session = zenoh.open(zenoh_config(connect=connect))
+    subscriber = session.declare_subscriber(RigKeys(rig).events, on_event)
+    _say(f"{PREFIX} the wearer follows the experiments' poses of rig {rig!r}")
+    try:
+        yield
+    finally:
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
+        session.close()  # type: ignore[no-untyped-call]
 
 
 def _say(line: str) -> None:

@@ -144,6 +144,12 @@ class EmulatedRig:
             self._history.pop(self.steps - _HISTORY_STEPS, None)
         return max(due, 0)
 
+    def take_pose(self, pose: str) -> None:
+        """The wearer does what the operator was asked for an experiment (`SimulatedRig.
+        take_pose`); from then on it no longer waits for a first current to walk."""
+        self.standing = False
+        self.world.take_pose(pose)
+
     def tick(self, now_ns: int) -> None:
         """The nodes' timers, on the owner's clock."""
         for node in self.nodes.values():

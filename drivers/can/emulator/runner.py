@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import select
 import subprocess
 import sys
@@ -205,6 +206,9 @@ class Emulator:
         self._cpu_at_first_sync_s = 0.0
         self.send_failures = 0
         self._pending_faults = sorted(settings.faults, key=lambda f: f.after_first_sync_s)
+        self.poses: queue.SimpleQueue[str] = queue.SimpleQueue()
+        """Poses the wearer is to take (`EmulatedRig.take_pose`), from any thread; the
+        main loop takes them between passes."""
 
     def __enter__(self) -> Self:
         channels = self.settings.config.channels
@@ -297,6 +301,10 @@ class Emulator:
                 rig.advance_due()
             now_ns = monotonic_ns()
             rig.tick(now_ns)
+            while not self.poses.empty():
+                pose = self.poses.get_nowait()
+                rig.take_pose(pose)
+                self._report(f"{PREFIX} the wearer takes the pose {pose}")
             if host is not None:
                 for name in host.joined():
                     rig.power_on(by_name[name].key, now_ns)
