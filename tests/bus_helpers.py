@@ -72,7 +72,7 @@ class ServerClient:
             return False, json.loads(reply.err.payload.to_bytes())
         raise AssertionError(f"no reply from {key}")
 
-    def command(self, name: str, **fields: object) -> dict[str, object]:
+    def command(self, name: str, /, **fields: object) -> dict[str, object]:
         ok, reply = self.get(self.keys.command, {"command": name, **fields})
         assert ok
         assert isinstance(reply, dict)

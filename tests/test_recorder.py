@@ -302,3 +302,38 @@ def test_a_full_disk_is_an_error_the_rig_runs_on(server: ServerClient, small_dis
     seqs = [s.seq for s in kept.samples]
     assert seqs, "the disk holds at least a second of samples before it is full"
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+
+
+def test_an_experiment_is_recorded_as_a_session_of_its_own(tmp_path: Path) -> None:
+    """The recorder opens a session at the experiment state, as at a start, and closes
+    it at the idle that ends the experiment: one file with the experiment's events."""
+    out = tmp_path / "sessions"
+    with running_server("recexp") as server:
+        argv = server.process.args
+        assert isinstance(argv, list)
+        endpoint = str(argv[argv.index("--listen") + 1])
+        recorder = subprocess.Popen(
+            [sys.executable, "-m", "biartic", "record", "--rig", "recexp", "--out", str(out),
+             "--connect", endpoint],
+            env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+        )  # fmt: skip
+        statuses = Collector()
+        watched = server.session.declare_subscriber(
+            RigKeys("recexp").recorder_status, statuses.add_json
+        )
+        try:
+            wait_until(lambda: len(statuses.snapshot()) > 0, 30.0)
+            reply = server.command("experiment", name="ankle-steps")
+            assert reply["ok"], reply
+            wait_until(lambda: server.command("marker", text="state?")["state"] == "idle", 60.0)
+            wait_until(lambda: statuses.snapshot()[-1]["state"] != "recording", 30.0)
+        finally:
+            watched.undeclare()  # type: ignore[no-untyped-call]
+            stop_process(recorder)
+    (path,) = out.glob("*.mcap")
+    session = read_session(path)
+    assert session.complete
+    details = [e.detail for e in session.events if e.kind == "experiment"]
+    assert details[0].startswith("begin ankle-steps")
+    assert details[-1] == "end ankle-steps: done"
+    assert sum(d.startswith("step ankle-steps") for d in details) == 6
