@@ -6,7 +6,9 @@ never loads the simulator, and one on the simulator never loads python-can. The 
 rig's typed `[can]` config, the calibration file and the device-parameter file are
 re-exported here (they import nothing but the standard library and drivers/params), so
 the server reads a RIG.toml, finds its calibration and loads a lab's own device
-parameters without reaching past this module.
+parameters without reaching past this module. The hip test robot's plant
+(drivers/sim/testrobot, numpy only) is re-exported as well: it has no device interfaces
+yet, and the server's offline run of it (server/testrobot) steps it directly.
 Dataflow position: start-up of the loop process.
 """
 
@@ -18,17 +20,24 @@ from drivers.calibration_file import CalibrationFile, CalibrationFileError, cali
 from drivers.can.config import CanConfig, CanConfigError, load_can_config
 from drivers.interfaces import RigBackend, WearerGait
 from drivers.params.device_params_file import DeviceParams, DeviceParamsError, load_device_params
+from drivers.sim.testrobot.model import STANCE, RobotState, TestRobotModel, contact_force_N
+from drivers.sim.testrobot.params import TestRobotParams
 
 __all__ = [
     "DRIVERS",
+    "STANCE",
     "CalibrationFile",
     "CalibrationFileError",
     "CanConfig",
     "CanConfigError",
     "DeviceParams",
     "DeviceParamsError",
+    "RobotState",
     "SimSettings",
+    "TestRobotModel",
+    "TestRobotParams",
     "calibration_path",
+    "contact_force_N",
     "load_can_config",
     "load_device_params",
     "open_backend",

@@ -67,8 +67,8 @@ class _Lumped:
     """Products of Table 1's values that the equations use, computed once."""
 
     __slots__ = (
-        "a", "b", "b_ext", "b_flex", "br", "f", "g", "h", "k1", "k2", "kb", "l2", "lcy",
-        "lf", "m11", "m22_0", "m22_c", "m23_0", "m33", "m_gravity", "od_rd", "od_rd_sq",
+        "a", "b", "b_ext", "b_flex", "br", "f", "g", "h", "k1", "k2", "kb", "knee_stop", "l2",
+        "lcy", "lf", "m11", "m22_0", "m22_c", "m23_0", "m33", "m_gravity", "od_rd", "od_rd_sq",
         "rd_od_sq_sum", "sz", "u1_max", "u2_max", "vh",
     )  # fmt: skip
 
@@ -104,6 +104,7 @@ class _Lumped:
         self.lcy = p.load_cell_y_m
         self.kb, self.sz = p.belt_stiffness_N_per_m, p.standoff_m
         self.vh = p.treadmill_speed_m_per_s
+        self.knee_stop = p.knee_extension_stop
 
 
 # --- kinematics: eq. (2)-(5), (17)-(18), appendix A ---------------------------------
@@ -393,6 +394,21 @@ def joint_accelerations(
 
 # --- the hybrid integrator, sec. 3.5 -------------------------------------------------
 
+
+def _knee_stop_impact(k: _Lumped, x: list[float]) -> None:
+    """The knee at its extension stop: q3 = 0 and, if it was still extending, a plastic
+    impulse at the knee that stops q3' and moves q1', q2' by M^-1 e_3 times it."""
+    x[2] = 0.0
+    if x[5] >= 0.0:
+        return
+    m11, m12, m13, m22, m23, _ = _mass_entries(k, x[1], 0.0)
+    i13, i23, i33 = m12 * m23 - m13 * m22, m12 * m13 - m11 * m23, m11 * m22 - m12 * m12
+    impulse = -x[5] / i33  # in units of det M, which cancels
+    x[3] += i13 * impulse
+    x[4] += i23 * impulse
+    x[5] = 0.0
+
+
 _SLIDE, _STICK = 0, 1
 
 
@@ -433,6 +449,10 @@ class TestRobotModel:
             w3 = _knee_rate_in_stance(k, x[1], x[2], x[4])
         return RobotState(x[0], x[1], x[2], x[3], x[4], w3, phase)
 
+    def contact_force_N(self, state: RobotState) -> float:
+        """F_GV of sec. 3.4 in a state, what the load cell reads (`contact_force_N`)."""
+        return _contact_force(self._k, state.q1_m, state.q2_rad, state.q3_rad)
+
     def _substep(
         self, x: tuple[float, ...], force_N: float, torque_Nm: float, h: float
     ) -> tuple[float, ...]:
@@ -465,6 +485,8 @@ class TestRobotModel:
             out[3] = 0.0  # q1' reached zero against friction: the carriage sticks
         if stance:
             out[5] = _knee_rate_in_stance(k, out[1], out[2], out[4])
+        elif k.knee_stop and out[2] < 0.0:
+            _knee_stop_impact(k, out)
         return tuple(out)
 
     def _stage(

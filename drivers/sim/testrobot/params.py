@@ -94,6 +94,11 @@ class TestRobotParams:
     damper resists most (stance stability, sec. 3.3). 2.3 Nm s/rad at the knee."""
     damper_extension_N_s_per_m: float = 427.7
     """b_k for knee extension (q3 decreasing): chosen, the lower end of Table 1's range."""
+    knee_extension_stop: bool = False
+    """The knee's mechanical stop at q3 = 0, as a plastic impact: the knee stops there
+    and rests on it while the shank pushes into it. Off by default, as sec. 3 models none;
+    the controlled runs (server/testrobot) switch it on, since the knee cannot
+    hyperextend (sec. 6 finds it between 0 and 65 degrees)."""
 
     # --- foot and treadmill (sec. 3.1, 3.4, 3.5) ---
     load_cell_x_m: float = 0.527 - 0.320
