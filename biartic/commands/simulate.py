@@ -4,7 +4,8 @@ Arguments become a `SimulationConfig` (whose ranges are the only ones), the run 
 `server.simulate.run_simulation`, the report `contract.report`. stdout carries only the
 report (or, with `--json`, one JSON object); progress goes to stderr. `--record FILE`
 writes the run's telemetry as a session file (recordings/format.py, mode `simulated`),
-which `biartic report` reads like any recorded session. `--device-params FILE` designs
+which `biartic report` reads like any recorded session. `--rig-type testrobot` walks the
+hip test robot instead (biartic/commands/simulate_testrobot.py). `--device-params FILE` designs
 the controllers from a lab's device parameters (the simulated plant stays the nominal
 one, perturbed by `--mismatch`); `--json` and the session's metadata name the file.
 Dataflow position: entry point around the offline loop.
@@ -19,6 +20,7 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
+from biartic.commands import simulate_testrobot
 from biartic.commands.arguments import (
     Subparsers,
     add_device_params_argument,
@@ -53,6 +55,7 @@ OPTIONS = {
 }
 """The option of each SimulationConfig field, to name it in error messages."""
 RECORD_RIG = "sim"
+RIG_TYPES = ("bypass", "testrobot")
 RECORD_BATCH_TICKS = 1000
 """Samples per `SessionWriter.add_samples` call when recording a run."""
 
@@ -71,6 +74,20 @@ def register(subparsers: Subparsers) -> None:
         description="Walk the simulated rig with the control stack and report tracking.",
     )
     add = parser.add_argument
+    add(
+        "--rig-type",
+        choices=RIG_TYPES,
+        default=RIG_TYPES[0],
+        help="the bypass rig (default) or the hip test robot of Richter et al. 2014",
+    )
+    add(
+        "--force-peak",
+        type=finite_float,
+        default=None,
+        metavar="N",
+        help="test robot: land until the load cell's peak per stride is this "
+        f"(default {simulate_testrobot.DEFAULT_FORCE_PEAK_N:g}; 0 stays in the air)",
+    )
     add(
         "--speed",
         type=finite_float,
@@ -171,6 +188,10 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    if args.rig_type == "testrobot":
+        return simulate_testrobot.run(args, parser)
+    if args.force_peak is not None:
+        parser.error("argument --force-peak: only with --rig-type testrobot")
     config = config_from_args(args, parser)
     record: Path | None = args.record
     if record is not None:  # before the run, which may take minutes
