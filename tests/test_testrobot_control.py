@@ -191,6 +191,8 @@ def test_cli_json_has_the_metrics_and_the_config(capsys: pytest.CaptureFixture[s
         (["--rig-type", "robot"], "--rig-type: invalid choice: 'robot'"),
         (["--rig-type", "testrobot", "--speed", "5"], "--speed: 5"),
         (["--force-peak", "450"], "--force-peak: only with --rig-type testrobot"),
+        (["--rig-type", "testrobot", "--kappa", "0.5"], "--kappa: not with --rig-type testrobot"),
+        (["--rig-type", "testrobot", "--mismatch", "0.2"], "--mismatch: not with --rig-type"),
     ],
 )
 def test_cli_bad_arguments_exit_2_naming_the_problem(

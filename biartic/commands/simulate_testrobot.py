@@ -18,6 +18,12 @@ OPTIONS = {"speed_m_s": "--speed", "duration_s": "--duration", "force_peak_N": "
 DEFAULT_FORCE_PEAK_N = TestRobotConfig().force_peak_N
 BYPASS_ONLY = ("record", "reference_csv", "device_params")
 """Options of the bypass rig that mean nothing here and have no default to hide behind."""
+BYPASS_WITH_DEFAULTS = (
+    "kappa", "stiffness", "mass", "controller", "mismatch", "seed", "loading_factor",
+    "paper_exact",
+)  # fmt: skip
+"""Options of the bypass rig that mean nothing here either: given a value other than
+their default, they are refused rather than ignored."""
 
 
 def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> TestRobotConfig:
@@ -26,6 +32,10 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         if getattr(args, name) is not None:
             option = "--" + name.replace("_", "-")
             parser.error(f"argument {option}: not with --rig-type testrobot")
+    for name in BYPASS_WITH_DEFAULTS:
+        if getattr(args, name) != parser.get_default(name):
+            option = "--" + name.replace("_", "-")
+            parser.error(f"argument {option}: not with --rig-type testrobot (the bypass rig's)")
     force_peak_N = DEFAULT_FORCE_PEAK_N if args.force_peak is None else args.force_peak
     try:
         return TestRobotConfig(
