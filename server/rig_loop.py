@@ -57,10 +57,17 @@ from server.safety import SafetyGate, SafetyLimits
 from server.stack import ControllerKind, ControlStack
 
 COMMANDS = ("start", "stop", "estop", "reset", "marker", "calibrate", "experiment", "confirm")
-NOT_CALIBRATED = (
-    "start refused: the rig is not calibrated; send calibrate with the cable slack, the "
-    "shank still and the foot in the reference pose"
-)
+
+
+def not_calibrated(what: str) -> str:
+    """Why `what` (start, an experiment) is refused on a rig that is not calibrated."""
+    return (
+        f"{what} refused: the rig is not calibrated; send calibrate with the cable slack, "
+        "the shank still and the foot in the reference pose"
+    )
+
+
+NOT_CALIBRATED = not_calibrated("start")
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,7 +277,7 @@ class RigLoop:
             )
         calibration = self.backend.calibration
         if calibration is not None and not calibration.calibrated:
-            return NOT_CALIBRATED.replace("start", what, 1)
+            return not_calibrated(what)
         return ""
 
     def experiment(self, name: str, amplitude: float | None, who: str) -> CommandResult:

@@ -99,11 +99,11 @@ def cable_spring(ctx: ExperimentContext, peak_N: float) -> Program:
 
     # tighten: the cascade winds the slack in until the cable carries the pretension
     # (the load cell's noise, 1.5 N, is filtered over 20 ms first)
-    taut, force_N, smoothing = 0, 0.0, ctx.period_s / 0.02
+    taut, force_N, smoothing, held = 0, 0.0, ctx.period_s / 0.02, ctx.ticks(0.2)
     for _ in range(ctx.ticks(TIGHTEN_TIMEOUT_S)):
         force_N += smoothing * (ctx.frame.bowden_force_N - force_N)
         taut = taut + 1 if force_N > 0.7 * CABLE_PRETENSION_N else 0
-        if taut >= ctx.ticks(0.2):
+        if taut >= held:
             break
         yield currents(CABLE_PRETENSION_N)
     else:

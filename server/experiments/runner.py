@@ -55,7 +55,6 @@ class ExperimentRunner:
         self._emit = emit
         self.waiting_for_pose: Pose | None = None
         """The pose the operator is asked to take (hardware), until `confirm`."""
-        self._confirmed = False
         self.finished = False
         self._ticks = self._run()
         unit = info.amplitude_unit
@@ -82,7 +81,6 @@ class ExperimentRunner:
         if self.waiting_for_pose is None:
             return f"confirm refused: {self.info.name} is not waiting for a pose"
         pose, self.waiting_for_pose = self.waiting_for_pose, None
-        self._confirmed = True
         self._event(ExperimentPhase.POSE, f": {pose} taken ({who})", None)
         return ""
 
@@ -114,13 +112,12 @@ class ExperimentRunner:
             self._simulation.take_pose(pose)
         else:
             self.waiting_for_pose = pose
-            self._confirmed = False
             self._event(
                 ExperimentPhase.POSE,
                 f" {index} of {parts}: {pose}: {POSE_INSTRUCTIONS[pose]}; confirm when ready",
                 {"part": float(index), "parts": float(parts)},
             )
-            while not self._confirmed:
+            while self.waiting_for_pose is not None:  # until `confirm`
                 yield 0.0, 0.0
         yield from hold_zero(self.ctx, POSE_SETTLE_S)
 
