@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.can_cycle import ROOT
-from bench.sections import replace_section
+from bench.sections import write_section
 from bench.stats import Percentiles
 from contract.experiments import ExperimentName
 from contract.messages import Event, TelemetrySample
@@ -149,11 +149,7 @@ def experiment_lines(r: ExperimentResult) -> list[str]:
 
 
 def main() -> int:
-    lines = experiment_lines(measure())
-    print("\n".join(lines))
-    path = ROOT / "BENCHMARKS.md"
-    path.write_text(replace_section(path.read_text(encoding="utf-8"), lines), encoding="utf-8")
-    print(f"bench: wrote the experiments' section of {path.name}", file=sys.stderr)
+    write_section(ROOT / "BENCHMARKS.md", experiment_lines(measure()))
     return 0
 
 

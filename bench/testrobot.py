@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 
 from bench.can_cycle import ROOT
-from bench.sections import replace_section
+from bench.sections import write_section
 from bench.stats import Spread
 from drivers.backends import RobotState, TestRobotModel, TestRobotParams
 from server.testrobot.simulate import TestRobotConfig, run_testrobot
@@ -104,11 +104,7 @@ def testrobot_lines(r: TestRobotBench) -> list[str]:
 
 
 def main() -> int:
-    lines = testrobot_lines(measure())
-    print("\n".join(lines))
-    path = ROOT / "BENCHMARKS.md"
-    path.write_text(replace_section(path.read_text(encoding="utf-8"), lines), encoding="utf-8")
-    print(f"bench: wrote the test robot's section of {path.name}", file=sys.stderr)
+    write_section(ROOT / "BENCHMARKS.md", testrobot_lines(measure()))
     return 0
 
 
