@@ -16,9 +16,16 @@ import math
 import msgspec
 
 from contract.experiments import ExperimentInfo
+from contract.plots import PlotGroup, PlotSeries
+from contract.testrobot import RobotGeometry
 
-RIG_TYPE = "biarticular-transtibial"
-"""A powered ankle prosthesis plus a Bowden cable from the thigh to the heel."""
+RIG_TYPE = "bypass"
+"""A powered ankle prosthesis plus a Bowden cable from the thigh to the heel, worn by a
+person on a bypass (the default rig type; contract/rig_types.py lists them all)."""
+LEGACY_RIG_TYPES = {"biarticular-transtibial": RIG_TYPE}
+"""What older servers and recordings called a rig type."""
+
+__all__ = ["PlotGroup", "PlotSeries", "RigDescription", "RigGeometry", "Segments"]
 
 
 class Segments(msgspec.Struct, frozen=True, kw_only=True):
@@ -48,28 +55,6 @@ class RigGeometry(msgspec.Struct, frozen=True, kw_only=True):
     ankle_max_rad: float = math.radians(22.0)
     """Dorsiflexion end stop."""
     segments: Segments = msgspec.field(default_factory=Segments)
-
-
-class PlotSeries(msgspec.Struct, frozen=True, kw_only=True):
-    """One line of a plot: a telemetry field times a scale."""
-
-    label: str
-    field: str
-    """A number field of `TelemetrySample`."""
-    scale: float = 1.0
-    """Multiplies the field into the group's unit (180/pi for rad to deg; r_ankle for
-    the cable's ankle torque M_B = r_ankle F_B)."""
-    colour: str = ""
-    """CSS colour; empty: the console's choice."""
-
-
-class PlotGroup(msgspec.Struct, frozen=True, kw_only=True):
-    """The series a console draws in one plot, all in one unit."""
-
-    title: str
-    unit: str
-    """The unit every series is shown in (`-` for none)."""
-    series: list[PlotSeries]
 
 
 _DEG_PER_RAD = 180.0 / math.pi
@@ -129,3 +114,11 @@ class RigDescription(msgspec.Struct, frozen=True, kw_only=True):
     experiments: list[ExperimentInfo] = msgspec.field(default_factory=list)
     """The identification experiments it runs (`experiment` command); none: an older
     server, or a replay."""
+    robot: RobotGeometry | None = None
+    """The test robot's stages, leg and treadmill (rig type `testrobot`); None for a
+    rig without them. `geometry` then describes the prosthesis the robot carries, if any."""
+
+    @property
+    def kind(self) -> str:
+        """The rig type, with older names mapped to today's."""
+        return LEGACY_RIG_TYPES.get(self.rig_type, self.rig_type)

@@ -166,6 +166,8 @@ class Status(msgspec.Struct, frozen=True, kw_only=True):
     experiment: str = ""
     """In the experiment state: the running experiment's latest event (`step ankle-steps
     3 of 6: ...`, or the pose it waits for); empty otherwise."""
+    rig_type: str = "bypass"
+    """What kind of rig this is (contract/rig_types.py); older servers: the bypass rig."""
 
 
 class Event(msgspec.Struct, frozen=True, kw_only=True):

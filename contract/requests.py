@@ -94,6 +94,11 @@ class ConfirmCommand(_Command, frozen=True, tag="confirm"):
     """The operator has taken the pose the running experiment asks for (hardware)."""
 
 
+class HomeCommand(_Command, frozen=True, tag="home"):
+    """Idle only, the test robot: find the stages' zero on their limit switches; `start`
+    is refused until it has."""
+
+
 CommandRequest = (
     StartCommand
     | StopCommand
@@ -104,6 +109,7 @@ CommandRequest = (
     | InjectCommand
     | ExperimentCommand
     | ConfirmCommand
+    | HomeCommand
 )
 
 

@@ -26,6 +26,9 @@ class RigState(StrEnum):
     EXPERIMENT = "experiment"
     """An identification experiment drives the actuators (server/experiments/); it ends
     by itself, by stop or by E-STOP, back to idle."""
+    HOMING = "homing"
+    """The test robot drives its stages slowly onto their limit switches to find its
+    zero (rig type `testrobot`); it ends by itself back to idle, or in a fault."""
 
 
 class EventKind(StrEnum):
@@ -57,6 +60,14 @@ class FaultCode(StrEnum):
     INTERNAL = "internal_error"
     DRIVE_FAULT = "drive_fault"
     """A drive reported a fault: an EMCY frame, or its statusword's fault bit."""
+    LIMIT_SWITCH = "limit_switch"
+    """The test robot: a stage reached an end switch outside homing."""
+    TRACKING_ERROR = "tracking_error"
+    """The test robot: a stage is further from its reference than the rig allows."""
+    GROUND_FORCE_LIMIT = "ground_force_limit"
+    """The test robot: the foot's load cell reads more than the rig allows."""
+    HOMING_FAILED = "homing_failed"
+    """The test robot: a switch was not found within the stage's travel and time."""
     BUS_ERROR = "bus_error"
     """The CAN bus: error passive, bus-off, a full transmit queue, or too many malformed
     or unexpected frames."""

@@ -178,6 +178,7 @@ def test_session_files_carry_the_same_schemas() -> None:
         "estop",
         "fault",
         "experiment",
+        "homing",
     }
 
 

@@ -283,7 +283,7 @@ def test_the_description_is_the_rigs_device_parameters(served: Served) -> None:
     ankle, bowden, wearer = AnkleProsthesisParams(), BowdenActuatorParams(), WearerParams()
     assert description == describe_rig(ankle, bowden, Segments())
     geometry = description.geometry
-    assert description.rig_type == "biarticular-transtibial"
+    assert description.rig_type == "bypass"
     assert (geometry.knee_lever_arm_m, geometry.ankle_lever_arm_m) == (
         bowden.knee_lever_arm_m,
         bowden.ankle_lever_arm_m,
