@@ -13,9 +13,11 @@ Dataflow position: the bus side of the server, before anything reaches the loop.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TypeVar
 
 from contract.messages import ParamInfo
 from contract.requests import ParamsRequest, RequestError, decode_params
@@ -178,6 +180,10 @@ class ControlParams:
                 raise ValueError(f"{spec.name}={value!r}: {problem}")
 
 
+P = TypeVar("P")
+"""A rig type's parameter set: a frozen dataclass whose fields are its table's names."""
+
+
 class ParamUpdateError(ValueError):
     """An update rejected as a whole; `problems` maps each bad field to why."""
 
@@ -186,12 +192,13 @@ class ParamUpdateError(ValueError):
         self.problems = problems
 
 
-def params_as_dict(params: ControlParams) -> dict[str, float]:
-    return {spec.name: float(getattr(params, spec.name)) for spec in PARAM_TABLE.specs}
+def params_as_dict(params: object, table: ParamTable = PARAM_TABLE) -> dict[str, float]:
+    """A rig type's parameter set (a dataclass of the table's names) by name."""
+    return {spec.name: float(getattr(params, spec.name)) for spec in table.specs}
 
 
 def describe(
-    params: ControlParams,
+    params: object,
     applied: dict[str, float] | None = None,
     table: ParamTable = PARAM_TABLE,
 ) -> dict[str, ParamInfo]:
@@ -224,10 +231,9 @@ def decode_update(payload: bytes) -> ParamsRequest:
         raise ParamUpdateError(error.problems) from None
 
 
-def apply_update(
-    params: ControlParams, update: Mapping[str, object], table: ParamTable = PARAM_TABLE
-) -> ControlParams:
-    """The new parameter set, or ParamUpdateError naming every rejected field."""
+def apply_update(params: P, update: Mapping[str, object], table: ParamTable = PARAM_TABLE) -> P:
+    """The new parameter set (of the rig type's own dataclass), or ParamUpdateError naming
+    every rejected field."""
     problems: dict[str, str] = {}
     changes: dict[str, float] = {}
     specs = table.by_name
@@ -243,11 +249,10 @@ def apply_update(
         problems["payload"] = "is an empty object; name at least one parameter"
     if problems:
         raise ParamUpdateError(problems)
-    values = params_as_dict(params) | changes
-    return ControlParams(**values)
+    return dataclasses.replace(params, **changes)  # type: ignore[type-var]
 
 
-def check_params(params: ControlParams, table: ParamTable) -> None:
+def check_params(params: object, table: ParamTable) -> None:
     """Raise ParamUpdateError if a value is outside the rig's table (its start values)."""
     problems = {
         spec.name: problem

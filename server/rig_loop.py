@@ -27,6 +27,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import msgspec
 
@@ -75,11 +76,19 @@ class RigSpec:
     """Everything the loop process needs to build its rig; picklable."""
 
     rig: str = "demo"
+    rig_type: str = "bypass"
+    """`[rig] type` of the rig config: which rig type's loop body, backends, parameters
+    and telemetry (server/rig_types.py)."""
+    rig_settings: Any = None
+    """The rig type's own settings (its section of the rig config, `[testrobot]` for the
+    test robot), decoded by the rig type; None: the bypass rig, which has none."""
     drivers: str = "sim"
     """The backend, `[rig] drivers` of the rig config (drivers/backends.py)."""
     can: CanConfig | None = None
     """The CAN rig's channels, drives and sensor nodes (`[can]`), for `drivers = "can"`."""
-    params: ControlParams = field(default_factory=ControlParams)
+    params: Any = field(default_factory=ControlParams)
+    """The operator parameters, of the rig type's own dataclass (`ControlParams` for the
+    bypass rig)."""
     param_table: ParamTable = PARAM_TABLE
     """The rig's parameter ranges and slew rates (server/params.py): the controllers'
     own, or narrower where a lab allows less."""
