@@ -28,8 +28,7 @@ import msgspec
 import zenoh
 
 from contract.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
-from contract.description import Segments
-from contract.design import ControllerDesign, PidControllerDesign, SeaControllerDesign
+from contract.design import ControllerDesign
 from contract.messages import ErrorReply, Event, ParamsError, Reply, Status
 from contract.queries import answer
 from contract.requests import (
@@ -44,21 +43,26 @@ from contract.requests import (
 )
 from contract.states import RigState
 from drivers.backends import load_device_params
-from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
-from server.description import describe_rig
+from server.loop_body import ReadyReport
 from server.loop_process import run_loop_process
 from server.loop_stats import LoopStats
 from server.params import (
-    PARAM_TABLE,
     ParamUpdateError,
     apply_update,
     check_params,
     decode_update,
     describe,
 )
-from server.rig_loop import COMMANDS, RigSpec, prepare_change
+from server.rig_loop import RigSpec
+from server.rig_types import rig_type
 from server.telemetry_pump import TelemetryPump
-from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
+from server.telemetry_ring import (
+    DEADMAN_REQUESTS,
+    ESTOP_REQUESTS,
+    SAMPLE_AGE_NS,
+    RowLayout,
+    TelemetryRing,
+)
 
 _CALIBRATED = {True: "yes", False: "no", None: "not needed"}
 _REPLY_TIMEOUT_S = 2.0
@@ -113,19 +117,22 @@ class ControlServer:
         self.options = options
         self.spec = options.spec
         self.keys = RigKeys(self.spec.rig)
+        self.rig_type = rig_type(self.spec.rig_type)
+        """What kind of rig this is (server/rig_types.py): its loop, telemetry, parameters."""
         self.params = self.spec.params
         self.param_table = self.spec.param_table
-        narrower = self.param_table.narrowing_problems(PARAM_TABLE)
+        narrower = self.param_table.narrowing_problems(self.rig_type.param_table)
         if narrower:
             raise ParamUpdateError(narrower)
         check_params(self.params, self.param_table)
+        self.rig_type.check_spec(self.spec)  # a bad file fails before the loop process starts
         self.device_params = load_device_params(self.spec.device_params_file)
-        """The lab's own device parameters the loop runs with (none: the nominal ones),
-        loaded here too so that a bad file fails before the loop process starts."""
-        nominal = self.device_params.apply(AnkleProsthesisParams(), BowdenActuatorParams())
-        self.description = describe_rig(*nominal, Segments())
+        """The lab's own device parameters the loop runs with (none: the nominal ones)."""
+        self.description = self.rig_type.describe(self.spec, None)
         """What the rig is (biartic/<rig>/description): the nominal rig (with the device
         parameters' file) until the loop reports its backend's devices and segments."""
+        self.drivers_status: dict[str, str] = {}
+        """The rig type's own entries of `Status.drivers` (the test robot's `homed`)."""
         self.state = RigState.IDLE
         self.experiment = ""
         """The running experiment's latest event (`Status.experiment`)."""
@@ -149,7 +156,10 @@ class ControlServer:
         self._send_lock = threading.Lock()
         self._started_s = time.monotonic()
         self.stats = LoopStats(self.spec.period_s, self.spec.limits.overrun_threshold_s)
-        self._ring = TelemetryRing()
+        self._ring = TelemetryRing(
+            layout=RowLayout.of(self.rig_type.sample_type),
+            applied_names=self.rig_type.applied_names,
+        )
         self._process: multiprocessing.process.BaseProcess | None = None
         self._inbox: Connection | None = None
         self._outbox: Connection | None = None
@@ -217,18 +227,16 @@ class ControlServer:
         if not (isinstance(message, tuple) and message[0] == "ready"):
             raise LoopProcessError(f"the loop process said {message!r} instead of ready")
         self.realtime = dict(message[1])
-        if not isinstance(message[2], SeaControllerDesign | PidControllerDesign):
-            raise LoopProcessError(f"the loop process reported {message[2]!r} as its design")
-        self.design = message[2]
-        capabilities = dict(message[3])
-        self.drivers = str(capabilities["drivers"])
-        calibrated, summary = capabilities["calibration"]
+        report = message[2]
+        if not isinstance(report, ReadyReport):
+            raise LoopProcessError(f"the loop process reported {report!r} when ready")
+        self.design = report.design
+        self.drivers = report.drivers
+        calibrated, summary = report.calibration
         self.calibration = (None if calibrated is None else bool(calibrated), str(summary))
-        faults = capabilities["faults"]
-        self.fault_drills = None if faults is None else tuple(str(f) for f in faults)
-        ankle, bowden, legs = capabilities["devices"]
-        segments = Segments(thigh_length_m=legs.thigh_length_m, shank_length_m=legs.shank_length_m)
-        self.description = describe_rig(*self.device_params.apply(ankle, bowden), segments)
+        self.fault_drills = report.faults
+        self.drivers_status = dict(report.drivers_status)
+        self.description = self.rig_type.describe(self.spec, report)
 
     def _serve(self) -> None:
         session = self._session
@@ -338,11 +346,13 @@ class ControlServer:
                 "calibration": self.calibration[1],
                 "device_params": self.device_params.describe(),
                 **self._ring.bus_counts(),
+                **self.drivers_status,
             },
             telemetry_dropped=self._ring.dropped,
             consoles=live,
             experiment=self.experiment,
             deadman_timeout_s=timeout,
+            rig_type=self.rig_type.name,
         )
 
     # the pumps --------------------------------------------------------------------------
@@ -371,6 +381,8 @@ class ControlServer:
             elif message[0] == "calibration":
                 calibrated = None if message[1] is None else bool(message[1])
                 self.calibration = (calibrated, str(message[2]))
+            elif message[0] == "drivers":  # a rig type's own status entry changed
+                self.drivers_status[str(message[1])] = str(message[2])
 
     def _track(self, event: Event) -> None:
         self.state = event.state or self.state
@@ -430,7 +442,8 @@ class ControlServer:
     def _refusal(self, request: CommandRequest, key: str) -> str:
         """Why a command is refused before it reaches the loop; empty if it is not."""
         name = command_name(request)
-        known = (*COMMANDS, "inject") if self.fault_drills is not None else COMMANDS
+        commands = self.rig_type.commands
+        known = (*commands, "inject") if self.fault_drills is not None else commands
         if name not in known:
             return f"unknown command {name!r} ({', '.join(known)})"
         if key != self.keys.command and name != "estop":
@@ -448,8 +461,8 @@ class ControlServer:
         answer(query, self._answer_design, _error_reply, "biartic server")
 
     def _answer_design(self, query: zenoh.Query) -> None:
-        if self.design is None:  # not served before the loop reported it
-            raise LoopProcessError("the loop has not reported its design")
+        if self.design is None:  # not served before the loop reported it, nor by a rig without
+            raise LoopProcessError(f"the {self.rig_type.name} rig reported no controller design")
         query.reply(self.keys.design, msgspec.json.encode(self.design))
 
     def _on_description_query(self, query: zenoh.Query) -> None:
@@ -475,7 +488,7 @@ class ControlServer:
                     refusal = ParamsError(error=str(error), fields=error.problems)
                     query.reply_err(msgspec.json.encode(refusal))
                     return
-                change = prepare_change(self.params, new, _who(query))
+                change = self.rig_type.prepare_change(self.params, new, _who(query))
                 if self._ask_loop(("params", change)) is None:
                     _params_failed(query, "the loop did not answer within 2 s")
                     return

@@ -79,7 +79,7 @@ class LoopBody(Protocol):
         """The backend's bus counts of this tick (zeros without a bus)."""
         ...
 
-    def status_changed(self) -> tuple[str, ...] | None:
+    def status_changed(self) -> tuple[object, ...] | None:
         """A change the server's status must learn of since the last call, as a message
         for the outbox (`("calibration", calibrated, summary)`, `("drivers", key, value)`),
         or None."""

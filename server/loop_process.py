@@ -27,9 +27,17 @@ from types import FrameType
 
 from drivers.interfaces import BusCounts
 from server.clock import deadline_ticks
+from server.loop_body import LoopBody
 from server.realtime import DeadlineClock, RealtimeSetup, configure_realtime
-from server.rig_loop import ParamChange, RigLoop, RigSpec
-from server.telemetry_ring import DEADMAN_REQUESTS, ESTOP_REQUESTS, SAMPLE_AGE_NS, TelemetryRing
+from server.rig_loop import RigSpec
+from server.rig_types import rig_type
+from server.telemetry_ring import (
+    DEADMAN_REQUESTS,
+    ESTOP_REQUESTS,
+    SAMPLE_AGE_NS,
+    RowLayout,
+    TelemetryRing,
+)
 
 LOOP_SWITCH_INTERVAL_S = 0.0005
 """The loop process's GIL switch interval (sys.setswitchinterval)."""
@@ -53,7 +61,10 @@ def run_loop_process(
     # loop wakes keeps it waiting up to the switch interval: 5 ms by default, a stale
     # reading by the next tick; 0.5 ms keeps that inside a period.
     sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)
-    ring = TelemetryRing(name=ring_name)
+    kind = rig_type(spec.rig_type)
+    ring = TelemetryRing(
+        name=ring_name, layout=RowLayout.of(kind.sample_type), applied_names=kind.applied_names
+    )
     notify_fd = notify.fileno()  # raw bytes on the pipe: a full pipe must never block a tick
     os.set_blocking(notify_fd, False)
     loop = _bring_up(spec, setup, outbox)
@@ -65,7 +76,7 @@ def run_loop_process(
     estops = ring.requests(ESTOP_REQUESTS)
     deadmen = ring.requests(DEADMAN_REQUESTS)
     ticks = deadline_ticks(clock, period)
-    counts = loop.backend.counts
+    counts = loop.counts()  # one object, updated in place by the backend
     running = True
     try:
         while running:
@@ -83,9 +94,9 @@ def run_loop_process(
             if loop.applied_changed:
                 ring.write_applied(loop.applied)
                 loop.applied_changed = False
-            if loop.calibrator.changed:
-                loop.calibrator.changed = False
-                outbox.send(("calibration", *loop.calibrator.status()))
+            changed = loop.status_changed()
+            if changed is not None:
+                outbox.send(changed)
             ring.write(sample, round(lateness_s * 1e9), time.monotonic_ns() - tick.monotonic_ns)
             try:  # noqa: SIM105 (a bare try costs nothing per tick; suppress() is an object)
                 os.write(notify_fd, b"\x01")
@@ -98,32 +109,25 @@ def run_loop_process(
         ring.close()
 
 
-def _share_counts(ring: TelemetryRing, loop: RigLoop, counts: BusCounts) -> None:
+def _share_counts(ring: TelemetryRing, loop: LoopBody, counts: BusCounts) -> None:
     """What the status reads of this tick: the oldest sample's age, the bus's counts."""
     ring.set_slot(SAMPLE_AGE_NS, int(loop.oldest_sample_age_s * 1e9))
     ring.share_bus_counts(counts.late_frames, counts.short_cycles, counts.bad_frames)
 
 
-def _bring_up(spec: RigSpec, setup: RealtimeSetup, outbox: Connection) -> RigLoop | None:
-    """The rig's loop with its backend up, announced as ready with what the backend can
-    do; None, after saying why, when the backend did not come up."""
+def _bring_up(spec: RigSpec, setup: RealtimeSetup, outbox: Connection) -> LoopBody | None:
+    """The rig's loop body with its backend up, announced as ready with what it reports;
+    None, after saying why, when the backend did not come up."""
     try:
-        loop = RigLoop(spec, lambda event: outbox.send(("event", event)))
+        loop = rig_type(spec.rig_type).make_loop(spec, lambda event: outbox.send(("event", event)))
     except Exception as error:  # bring-up failed: say why; no drive was enabled
         outbox.send(("failed", f"{type(error).__name__}: {error}"))
         return None
-    simulation = loop.backend.simulation
-    backend = loop.backend
-    calibrated, summary = loop.calibrator.status()
+    report = loop.ready()
+    calibrated, summary = report.calibration
     if calibrated is False:
         print(f"biartic server: warning: not calibrated: {summary}", file=sys.stderr, flush=True)
-    capabilities = {
-        "drivers": backend.kind,
-        "calibration": (calibrated, summary),
-        "faults": list(simulation.faults) if simulation is not None else None,
-        "devices": (backend.ankle, backend.bowden, backend.segments),
-    }
-    outbox.send(("ready", setup.as_dict(), loop.design(), capabilities))
+    outbox.send(("ready", setup.as_dict(), report))
     return loop
 
 
@@ -131,7 +135,7 @@ def _raise_exit(signum: int, frame: FrameType | None) -> None:
     raise SystemExit(0)
 
 
-def _handle(loop: RigLoop, message: object, outbox: Connection) -> bool:
+def _handle(loop: LoopBody, message: object, outbox: Connection) -> bool:
     """One message from the parent; False when it says exit."""
     if not isinstance(message, tuple) or not message:
         return True
@@ -148,7 +152,7 @@ def _handle(loop: RigLoop, message: object, outbox: Connection) -> bool:
         result = loop.experiment(str(name), None if amplitude is None else float(amplitude), who)
         outbox.send(("reply", request_id, result.ok, result.error, str(loop.state), loop.seq))
     elif kind == "params":
-        change: ParamChange = message[2]
+        change = message[2]  # the rig type's prepare_change built it
         loop.change_params(change)
         outbox.send(("reply", request_id, True, "", str(loop.state), loop.seq))
     elif kind == "inject":

@@ -2,6 +2,7 @@
 
     [rig]
     name = "lab-a"           # the <rig> of biartic/<rig>/...
+    type = "bypass"          # the rig type (server/rig_types.py): "bypass" or "testrobot"
     drivers = "sim"          # the backend (drivers/backends.py): "sim" or "can"
     [params]                 # any of the operator parameters (server/params.py)
     kappa = 0.3
@@ -16,6 +17,10 @@
     operator_pin = "4711"
     [can.master]             # the CAN rig, for drivers = "can": drivers/can/config.py,
     node_id = 127            # examples/rig-emulated.toml
+    [testrobot]              # a rig type's own section, named after it, for that type only
+    seed = 1                 # (server/testrobot/settings.py; examples/testrobot.toml)
+
+`[params]` are the rig type's own (its parameter table).
 
 Every error names the file and the field. Dataflow position: start-up of the server.
 """
@@ -27,6 +32,7 @@ import tomllib
 from pathlib import Path
 
 from contract.bus import check_rig_name
+from contract.rig_types import UnknownRigTypeError
 from drivers.backends import (
     DRIVERS,
     CanConfig,
@@ -35,8 +41,10 @@ from drivers.backends import (
     load_can_config,
     load_device_params,
 )
-from server.params import ControlParams, ParamUpdateError, apply_update
+from server.params import ParamUpdateError, apply_update
 from server.rig_loop import RigSpec
+from server.rig_type import RigType
+from server.rig_types import RIG_TYPES, rig_type
 from server.safety import SafetyLimits
 
 _SECTIONS = {"rig", "params", "safety", "sim", "devices", "console", "can"}
@@ -53,11 +61,12 @@ class RigConfigError(ValueError):
 def load_rig_config(path: Path) -> RigSpec:
     """The RigSpec a config file describes; raises RigConfigError naming file and field."""
     document = _read_document(path)
-    name, drivers = _rig_section(path, dict(document.get("rig", {})))
-    params = ControlParams()
+    name, kind, drivers = _rig_section(path, dict(document.get("rig", {})))
+    settings = _rig_type_section(path, kind, document)
+    params = kind.default_params()
     if document.get("params"):
         try:
-            params = apply_update(params, dict(document["params"]))
+            params = apply_update(params, dict(document["params"]), kind.param_table)
         except ParamUpdateError as error:
             field, problem = next(iter(error.problems.items()))
             raise RigConfigError(path, f"params.{field}", problem) from None
@@ -65,8 +74,11 @@ def load_rig_config(path: Path) -> RigSpec:
     seed, mismatch = _sim_section(path, dict(document.get("sim", {})))
     can = _can_section(path, document.get("can"), drivers)
     device_params_file = _devices_section(path, dict(document.get("devices", {})))
-    return RigSpec(
+    spec = RigSpec(
         rig=name,
+        rig_type=kind.name,
+        rig_settings=settings,
+        param_table=kind.param_table,
         drivers=drivers,
         can=can,
         params=params,
@@ -76,6 +88,29 @@ def load_rig_config(path: Path) -> RigSpec:
         config_file=path.resolve(),
         device_params_file=device_params_file,
     )
+    try:
+        kind.check_spec(spec)
+    except ValueError as error:
+        raise RigConfigError(path, "rig", str(error)) from None
+    return spec
+
+
+def _rig_type_section(
+    path: Path, kind: RigType, document: dict[str, dict[str, object]]
+) -> object | None:
+    """The rig type's own section (`[testrobot]`), decoded by the rig type; another
+    type's section is an error."""
+    for other in RIG_TYPES.values():
+        if other.name != kind.name and other.name in document:
+            raise RigConfigError(
+                path, other.name, f"is for rig type {other.name!r}; this rig is {kind.name!r}"
+            )
+    if kind.settings_from_toml is None:
+        return None
+    try:
+        return kind.settings_from_toml(dict(document.get(kind.name, {})))
+    except ValueError as error:
+        raise RigConfigError(path, kind.name, str(error)) from None
 
 
 def _devices_section(path: Path, devices: dict[str, object]) -> Path | None:
@@ -117,16 +152,17 @@ def _read_document(path: Path) -> dict[str, dict[str, object]]:
         raise RigConfigError(path, "file", error.strerror or str(error)) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise RigConfigError(path, "file", f"is not valid TOML ({error})") from None
+    sections = _SECTIONS | {t.name for t in RIG_TYPES.values() if t.settings_from_toml}
     for section, body in document.items():
-        if section not in _SECTIONS:
-            known = ", ".join(sorted(_SECTIONS))
+        if section not in sections:
+            known = ", ".join(sorted(sections))
             raise RigConfigError(path, section, f"unknown section (known: {known})")
         if not isinstance(body, dict):
             raise RigConfigError(path, section, f"must be a table, e.g. [{section}]")
     return document
 
 
-def _rig_section(path: Path, rig: dict[str, object]) -> tuple[str, str]:
+def _rig_section(path: Path, rig: dict[str, object]) -> tuple[str, RigType, str]:
     name = rig.pop("name", "demo")
     if not isinstance(name, str):
         raise RigConfigError(path, "rig.name", "must be a string")
@@ -134,13 +170,20 @@ def _rig_section(path: Path, rig: dict[str, object]) -> tuple[str, str]:
         check_rig_name(name)
     except ValueError as error:
         raise RigConfigError(path, "rig.name", str(error)) from None
+    type_name = rig.pop("type", "bypass")
+    if not isinstance(type_name, str):
+        raise RigConfigError(path, "rig.type", "must be a string")
+    try:
+        kind = rig_type(type_name)
+    except UnknownRigTypeError as error:
+        raise RigConfigError(path, "rig.type", str(error)) from None
     drivers = rig.pop("drivers", "sim")
     if not isinstance(drivers, str) or drivers not in DRIVERS:
         known = ", ".join(DRIVERS)
         raise RigConfigError(path, "rig.drivers", f"{drivers!r} is not one of {known}")
     for extra in rig:
-        raise RigConfigError(path, f"rig.{extra}", "unknown field (known: name, drivers)")
-    return name, drivers
+        raise RigConfigError(path, f"rig.{extra}", "unknown field (known: name, type, drivers)")
+    return name, kind, drivers
 
 
 def _sim_section(path: Path, sim: dict[str, object]) -> tuple[int, float]:

@@ -43,7 +43,7 @@ from drivers.backends import (
     load_device_params,
     open_backend,
 )
-from drivers.interfaces import DriverNotAnsweringError, RigBackend, WearerGait
+from drivers.interfaces import BusCounts, DriverNotAnsweringError, RigBackend, WearerGait
 from server.calibration import CalibrationLimits, Calibrator
 from server.clock import Tick
 from server.control.design_cache import DesignCache
@@ -51,6 +51,7 @@ from server.control.design_summary import controller_design
 from server.experiments.catalogue import EXPERIMENTS, amplitude_refusal, experiment_names
 from server.experiments.context import ExperimentContext
 from server.experiments.runner import ExperimentRunner
+from server.loop_body import CommandResult, ReadyReport
 from server.normative import ankle_reference, normative_curves
 from server.params import PARAM_TABLE, ControlParams, ParamTable, params_as_dict
 from server.reference import ReferenceTable
@@ -146,12 +147,6 @@ def prepare_change(current: ControlParams, new: ControlParams, who: str) -> Para
     return ParamChange(new, who, ReferenceTable(ankle_reference(speed)), normative_curves(speed))
 
 
-@dataclass(slots=True)
-class CommandResult:
-    ok: bool
-    error: str = ""
-
-
 class RigLoop:
     """One rig's backend, control stack and safety, and the state machine."""
 
@@ -238,6 +233,33 @@ class RigLoop:
         )
         if enable_when_built:
             backend.enable()
+
+    # what the loop process asks of every rig type's body (server/loop_body.py) ------------
+
+    def ready(self) -> ReadyReport:
+        """The backend's kind, its calibration and drills, the design, and the devices and
+        segments the description is built from."""
+        simulation = self.backend.simulation
+        return ReadyReport(
+            drivers=self.backend.kind,
+            calibration=self.calibrator.status(),
+            faults=None if simulation is None else tuple(simulation.faults),
+            design=self.design(),
+            devices={
+                "ankle": self.backend.ankle,
+                "bowden": self.backend.bowden,
+                "segments": self.backend.segments,
+            },
+        )
+
+    def counts(self) -> BusCounts:
+        return self.backend.counts
+
+    def status_changed(self) -> tuple[object, ...] | None:
+        if not self.calibrator.changed:
+            return None
+        self.calibrator.changed = False
+        return ("calibration", *self.calibrator.status())
 
     # commands ---------------------------------------------------------------------------
 

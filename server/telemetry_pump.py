@@ -20,7 +20,7 @@ import zenoh
 
 from contract.bus import TELEMETRY_BATCH_TICKS
 from server.loop_stats import LoopStats
-from server.telemetry_ring import COMPUTE_COLUMN, LATENESS_COLUMN, TelemetryRing, samples_of_rows
+from server.telemetry_ring import TelemetryRing, samples_of_rows
 
 
 class TelemetryPump:
@@ -56,8 +56,9 @@ class TelemetryPump:
             rows = ring.read_new()
             if not len(rows):
                 continue
-            self._stats.add(rows[:, LATENESS_COLUMN], rows[:, COMPUTE_COLUMN])
-            samples = samples_of_rows(rows)
+            layout = ring.layout
+            self._stats.add(rows[:, layout.lateness_column], rows[:, layout.compute_column])
+            samples = samples_of_rows(rows, layout)
             self.seq = samples[-1].seq
             encoded = [encode(sample) for sample in samples]  # once, for both streams
             waiting = self._waiting

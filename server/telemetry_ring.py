@@ -13,7 +13,9 @@ Dataflow position: `publish`, between the loop and the bus.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from multiprocessing import shared_memory
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -21,12 +23,56 @@ from numpy.typing import NDArray
 
 from contract.messages import TelemetrySample
 
-SAMPLE_FIELDS: tuple[str, ...] = TelemetrySample.__struct_fields__
-_INT_FIELDS = frozenset({"seq", "tick_monotonic_ns"})
-_BOOL_FIELDS = frozenset({"touchdown"})
-LATENESS_COLUMN = len(SAMPLE_FIELDS)
-COMPUTE_COLUMN = LATENESS_COLUMN + 1
-COLUMNS = COMPUTE_COLUMN + 1
+
+@dataclass(frozen=True, slots=True)
+class RowLayout:
+    """How one rig type's sample lies in a row: its fields in declaration order, then the
+    tick's lateness and compute time; which fields are integers or booleans."""
+
+    sample_type: type[Any]
+    fields: tuple[str, ...]
+    int_fields: frozenset[str]
+    bool_fields: frozenset[str]
+
+    @classmethod
+    def of(cls, sample_type: type[Any]) -> RowLayout:
+        info = msgspec.inspect.type_info(sample_type)
+        if not isinstance(info, msgspec.inspect.StructType):
+            raise TypeError(f"{sample_type!r} is not a msgspec Struct")
+        kinds = {f.name: type(f.type) for f in info.fields}
+        unsupported = [
+            name
+            for name, kind in kinds.items()
+            if kind not in (msgspec.inspect.FloatType, msgspec.inspect.IntType,
+                            msgspec.inspect.BoolType)
+        ]  # fmt: skip
+        if unsupported:
+            raise TypeError(f"{sample_type.__name__}: fields {unsupported} are not numbers")
+        return cls(
+            sample_type,
+            tuple(kinds),
+            frozenset(n for n, k in kinds.items() if k is msgspec.inspect.IntType),
+            frozenset(n for n, k in kinds.items() if k is msgspec.inspect.BoolType),
+        )
+
+    @property
+    def lateness_column(self) -> int:
+        return len(self.fields)
+
+    @property
+    def compute_column(self) -> int:
+        return len(self.fields) + 1
+
+    @property
+    def columns(self) -> int:
+        return len(self.fields) + 2
+
+
+BYPASS_LAYOUT = RowLayout.of(TelemetrySample)
+SAMPLE_FIELDS: tuple[str, ...] = BYPASS_LAYOUT.fields
+LATENESS_COLUMN = BYPASS_LAYOUT.lateness_column
+COMPUTE_COLUMN = BYPASS_LAYOUT.compute_column
+"""The bypass rig's columns (a ring of another rig type: `TelemetryRing.layout`)."""
 
 # header slots (int64)
 _WRITE_COUNT = 0
@@ -46,17 +92,30 @@ APPLIED_PARAMS: tuple[str, ...] = (
     "user_mass_kg",
     "gait_speed_m_s",
 )
+"""The bypass rig's parameters in those slots; another rig type names its own."""
 _FLOAT_SLOTS = 8
 
 
 class TelemetryRing:
     """The shared block: header of int64 slots, then `capacity` rows of float64."""
 
-    def __init__(self, capacity: int = 8192, name: str | None = None) -> None:
-        """A new ring of `capacity` rows, or (with `name`) the existing one of that name."""
+    def __init__(
+        self,
+        capacity: int = 8192,
+        name: str | None = None,
+        layout: RowLayout = BYPASS_LAYOUT,
+        applied_names: tuple[str, ...] = APPLIED_PARAMS,
+    ) -> None:
+        """A new ring of `capacity` rows, or (with `name`) the existing one of that name;
+        both sides give the same rig type's `layout` and parameter names."""
+        if len(applied_names) > _FLOAT_SLOTS:
+            raise ValueError(f"at most {_FLOAT_SLOTS} applied parameters, got {applied_names}")
+        self.layout = layout
+        self.applied_names = applied_names
+        columns = layout.columns
         create = name is None
         header_bytes = 8 * (_HEADER_SLOTS + _FLOAT_SLOTS)
-        size = header_bytes + 8 * COLUMNS * capacity
+        size = header_bytes + 8 * columns * capacity
         self._shm = shared_memory.SharedMemory(name=name, create=create, size=size if create else 0)
         buffer = self._shm.buf
         self.header: NDArray[np.int64] = np.ndarray((_HEADER_SLOTS,), np.int64, buffer)
@@ -68,7 +127,7 @@ class TelemetryRing:
             (_FLOAT_SLOTS,), np.float64, buffer, offset=8 * _HEADER_SLOTS
         )
         self.rows: NDArray[np.float64] = np.ndarray(
-            (capacity, COLUMNS), np.float64, buffer, offset=header_bytes
+            (capacity, columns), np.float64, buffer, offset=header_bytes
         )
         self.capacity = capacity
         if create:
@@ -83,12 +142,15 @@ class TelemetryRing:
 
     # writer side (the loop) ---------------------------------------------------------------
 
-    def write(self, sample: TelemetrySample, lateness_ns: int, compute_ns: int) -> None:
+    def write(self, sample: Any, lateness_ns: int, compute_ns: int) -> None:
+        """One tick's sample (of the ring's rig type) and its timing."""
         count = int(self.header[_WRITE_COUNT])
         row = self.rows[count % self.capacity]
-        row[:LATENESS_COLUMN] = [float(getattr(sample, name)) for name in SAMPLE_FIELDS]
-        row[LATENESS_COLUMN] = lateness_ns
-        row[COMPUTE_COLUMN] = compute_ns
+        layout = self.layout
+        lateness = len(layout.fields)
+        row[:lateness] = [float(getattr(sample, name)) for name in layout.fields]
+        row[lateness] = lateness_ns
+        row[lateness + 1] = compute_ns
         self.header[_WRITE_COUNT] = count + 1  # publish the row only once it is whole
 
     def request(self, slot: int) -> None:
@@ -117,12 +179,12 @@ class TelemetryRing:
         }
 
     def write_applied(self, values: dict[str, float]) -> None:
-        for i, name in enumerate(APPLIED_PARAMS):
+        for i, name in enumerate(self.applied_names):
             self.applied[i] = values[name]
 
     def read_applied(self) -> dict[str, float]:
         """The loop's applied parameters; empty before its first tick."""
-        out = {name: float(self.applied[i]) for i, name in enumerate(APPLIED_PARAMS)}
+        out = {name: float(self.applied[i]) for i, name in enumerate(self.applied_names)}
         return {} if any(math.isnan(v) for v in out.values()) else out
 
     # reader side (the publisher) ----------------------------------------------------------
@@ -149,17 +211,18 @@ class TelemetryRing:
             self._shm.unlink()
 
 
-def samples_of_rows(rows: NDArray[np.float64]) -> list[TelemetrySample]:
-    """TelemetrySample of each row, with the integer and boolean fields restored."""
-    out: list[TelemetrySample] = []
+def samples_of_rows(rows: NDArray[np.float64], layout: RowLayout = BYPASS_LAYOUT) -> list[Any]:
+    """The sample of each row, with the integer and boolean fields restored."""
+    out: list[Any] = []
+    ints, bools, struct = layout.int_fields, layout.bool_fields, layout.sample_type
     for row in rows.tolist():
         values: dict[str, object] = {}
-        for name, value in zip(SAMPLE_FIELDS, row, strict=False):
-            if name in _INT_FIELDS:
+        for name, value in zip(layout.fields, row, strict=False):
+            if name in ints:
                 values[name] = int(value)
-            elif name in _BOOL_FIELDS:
+            elif name in bools:
                 values[name] = value != 0.0
             else:
                 values[name] = value
-        out.append(msgspec.convert(values, TelemetrySample))
+        out.append(msgspec.convert(values, struct))
     return out
