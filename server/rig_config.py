@@ -108,9 +108,10 @@ def _rig_type_section(
     if kind.settings_from_toml is None:
         return None
     try:
-        return kind.settings_from_toml(dict(document.get(kind.name, {})))
+        settings: object = kind.settings_from_toml(dict(document.get(kind.name, {})))
     except ValueError as error:
         raise RigConfigError(path, kind.name, str(error)) from None
+    return settings
 
 
 def _devices_section(path: Path, devices: dict[str, object]) -> Path | None:
