@@ -3,10 +3,17 @@
 Zenoh callbacks only queue what arrives (telemetry_batch, status, events); one writer
 thread takes it from the queue, decides where sessions begin and end, and writes them
 (recordings/session_writer.py), so no callback ever waits for the disk. A session
-starts at the tick of the `running` (or `experiment`) state event and ends at the tick of the next
-`idle`, `estop` or `fault` one (the stop's ramp-down is in it); the ticks that arrive
-before the event that opens the session are kept from a two-second pre-roll. With
-`continuous` one file spans the recorder's whole run instead.
+starts at the tick of the `running` (or `experiment`, or the test robot's `homing`) state
+event and ends at the tick of the next `idle`, `estop` or `fault` one (the stop's
+ramp-down is in it); the ticks that arrive before the event that opens the session are
+kept from a two-second pre-roll. With `continuous` one file spans the recorder's whole
+run instead.
+
+The rig's type (contract/rig_types.py) decides how its telemetry decodes and what the
+session's telemetry channel holds; the recorder learns it from the rig's status (or,
+when a session is to open before any status came, from its description). Telemetry
+that arrives before is kept undecoded for the pre-roll; a rig whose type changes (another
+server under the same name) ends the open session.
 
 The recorder answers biartic/<rig>/recorder (record on or off, the operator's notes)
 and publishes `RecorderStatus` on biartic/<rig>/recorder/status twice a second. A write
@@ -32,27 +39,35 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from contract.bus import ANY_LOOPBACK_PORT, SERVER_VERSION, RigKeys, zenoh_config
+from contract.bus import (
+    ANY_LOOPBACK_PORT,
+    SERVER_VERSION,
+    TELEMETRY_BATCH_TICKS,
+    RigKeys,
+    zenoh_config,
+)
+from contract.description import RigDescription
 from contract.messages import (
     ErrorReply,
     Event,
     ParamInfo,
     RecorderStatus,
     Status,
-    TelemetrySample,
-    decode_telemetry,
 )
 from contract.queries import answer
 from contract.requests import RecordRequest, RequestError, decode_recorder_request
-from recordings.format import FILE_SUFFIX, ParamSet
+from contract.rig_types import UnknownRigTypeError, decode_samples, rig_type_name
+from recordings.format import FILE_SUFFIX, ParamSet, TickSample
 from recordings.session_writer import SessionWriter
 
 PREROLL_TICKS = 2000
 STATUS_PERIOD_S = 0.5
 QUERY_TIMEOUT_S = 2.0
 _ENDS = ("idle", "estop", "fault")
-_STARTS = ("running", "experiment")
-"""A session begins when the rig starts to move: walking, or an identification experiment."""
+_STARTS = ("running", "experiment", "homing")
+"""A session begins when the rig starts to move: walking, an identification experiment, or
+the test robot's homing (a session of its own, so that a failed homing is on file)."""
+_MOVING = ("running", "stopping", "experiment", "homing")
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +108,15 @@ class Recorder:
         self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._controls = _Controls(armed=options.armed)
         self._stop = threading.Event()
-        self._preroll: collections.deque[TelemetrySample] = collections.deque(maxlen=PREROLL_TICKS)
+        self._preroll: collections.deque[TickSample] = collections.deque(maxlen=PREROLL_TICKS)
+        self._undecoded: collections.deque[bytes] = collections.deque(
+            maxlen=PREROLL_TICKS // TELEMETRY_BATCH_TICKS
+        )
+        """Telemetry messages that came before the rig said its type."""
+        self._rig_type: str | None = None
+        """The rig's type as its status (or description) said; None until one did."""
+        self._deferred: tuple[int, str] | None = None
+        """A session's (start seq, mode) that waits for the rig's type."""
         self._open: _Open | None = None
         self._state = "idle"
         """The rig's state as the events and statuses said."""
@@ -170,7 +193,10 @@ class Recorder:
             self._fail(error)
 
     def _on_telemetry(self, payload: bytes) -> None:
-        samples = decode_telemetry(payload)
+        if self._rig_type is None:
+            self._undecoded.append(payload)
+            return
+        samples: list[TickSample] = decode_samples(payload, self._rig_type)
         if not samples:
             return
         self._preroll.extend(samples)
@@ -193,6 +219,8 @@ class Recorder:
         self._server_version = status.server_version
         self._device_params = status.drivers.get("device_params", "")
         self._state = status.state
+        if not self._learn_rig_type(status.rig_type):
+            return
         if self._open is not None:
             self._open.writer.add_status(status)
         elif (
@@ -208,6 +236,9 @@ class Recorder:
             self._state = event.state
             if event.state in _STARTS:
                 self._failed_this_run = False  # a new start: try again
+            if event.state in _ENDS and self._deferred is not None:
+                self._deferred = None
+                self._error = "a session ended before the rig said its rig type: not recorded"
         session = self._open
         if session is not None:
             session.writer.add_event(event)
@@ -225,9 +256,51 @@ class Recorder:
         ):
             self._start(event.seq, "auto")
 
+    # the rig type -----------------------------------------------------------------------
+
+    def _learn_rig_type(self, said: str) -> bool:
+        """Take the rig type a status or description said; False if no rig type has it."""
+        try:
+            rig_type = rig_type_name(said)
+        except UnknownRigTypeError as error:
+            self._error = f"cannot record this rig: {error}"
+            return False
+        if rig_type == self._rig_type:
+            return True
+        if self._rig_type is not None:  # another server under the rig's name
+            self._close(f"the rig type changed from {self._rig_type!r} to {rig_type!r}")
+            self._preroll.clear()
+        self._rig_type = rig_type
+        undecoded = list(self._undecoded)
+        self._undecoded.clear()
+        for payload in undecoded:
+            with contextlib.suppress(msgspec.DecodeError, msgspec.ValidationError):
+                self._on_telemetry(payload)
+        deferred, self._deferred = self._deferred, None
+        if deferred is not None and self._open is None:
+            self._start(*deferred)
+        return True
+
+    def _described_rig_type(self) -> bool:
+        """Ask the rig's description for its type; False without an answer."""
+        reply = self._query_json(self.keys.description)
+        if reply is None:
+            return False
+        try:
+            described = msgspec.convert(reply, RigDescription)
+        except msgspec.ValidationError:
+            return False
+        return self._learn_rig_type(described.rig_type)
+
     # sessions ---------------------------------------------------------------------------
 
     def _start(self, start_seq: int, mode: str) -> None:
+        if self._rig_type is None and not self._described_rig_type():
+            self._deferred = (start_seq, mode)  # the next status says it
+            return
+        rig_type = self._rig_type
+        if rig_type is None or self._open is not None:
+            return  # learning the rig type from the description opened a session already
         params = self._params()
         design = self._query_json(self.keys.design)
         directory = self.options.directory
@@ -247,6 +320,7 @@ class Recorder:
                 design=design,
                 toe_off_phase=float(toe_off) if isinstance(toe_off, int | float) else None,
                 device_params=self._device_params,
+                rig_type=rig_type,
             )
         except OSError as error:
             self._error = f"cannot write a session in {directory}: {_why(error)}"
@@ -365,9 +439,7 @@ class Recorder:
         self._failed_this_run = False
         with c.lock:
             c.armed = on
-            if on and (
-                self.options.continuous or self._state in ("running", "stopping", "experiment")
-            ):
+            if on and (self.options.continuous or self._state in _MOVING):
                 c.open_now = True
             c.close_now = not on
         return ""

@@ -3,10 +3,11 @@
 `Replay` opens one Zenoh session (biartic's explicit configuration), refuses a rig name
 whose liveliness token is held already, and then publishes what the file holds, paced
 by the samples' `t_s` through the deadline clock of recordings/replay_clock.py:
-`telemetry` (a message per tick), `telemetry_batch` (`TELEMETRY_BATCH_TICKS` consecutive
-ticks to a message), the recorded `events` at their tick, and a `status` twice a second
-(recordings/replay_recording.py says which) that carries `Status.replay`. Samples and
-events go out exactly as recorded, `seq` and `t_s` included; after a seek `seq` jumps.
+`telemetry` (a message per tick, of the recording's rig type's sample),
+`telemetry_batch` (`TELEMETRY_BATCH_TICKS` consecutive ticks to a message), the recorded
+`events` at their tick, and a `status` twice a second (recordings/replay_recording.py
+says which) that carries `Status.replay` and the file's rig type. Samples and events go
+out exactly as recorded, `seq` and `t_s` included; after a seek `seq` jumps.
 The `replay` queryable plays, pauses, changes the speed and seeks; the `command`
 queryable only says that this rig is a replay. One thread owns the playback: the
 queryables hand their requests to it and wait for its answer.
@@ -27,7 +28,7 @@ import msgspec
 import zenoh
 
 from contract.bus import TELEMETRY_BATCH_TICKS, RigKeys, zenoh_config
-from contract.messages import ReplayInfo, ReplayReply, Reply, TelemetrySample
+from contract.messages import ReplayInfo, ReplayReply, Reply
 from contract.queries import answer
 from contract.requests import (
     PauseControl,
@@ -38,6 +39,7 @@ from contract.requests import (
     SpeedControl,
 )
 from contract.states import RigState
+from recordings.format import TickSample
 from recordings.replay_clock import ReplayClock, parse_control
 from recordings.replay_recording import Recording
 
@@ -105,7 +107,7 @@ class Replay:
         self._inbox: queue.SimpleQueue[_Answer] = queue.SimpleQueue()
         self._stopping = False
         self._encode = msgspec.json.Encoder().encode
-        self._batch: list[TelemetrySample] = []
+        self._batch: list[TickSample] = []
         self._next_event = 0
         self._state = RigState.IDLE
         self._session: zenoh.Session | None = None

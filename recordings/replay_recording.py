@@ -3,8 +3,9 @@
 `Recording` answers what the replay needs at a given sample: where its events start
 (`first_event_from`) and the `Status` to publish (`status_at`): the recorded status
 nearest before the playhead (the first one if the playhead is before it), renamed to
-the replay's rig and carrying `Status.replay`; a file without statuses gets a minimal
-one, its state from the newest event and its parameters from the newest parameter set.
+the replay's rig, carrying `Status.replay` and the file's rig type (so a console draws
+the rig the file was recorded on); a file without statuses gets a minimal one, its
+state from the newest event and its parameters from the newest parameter set.
 Pure: no bus, no clock.
 Dataflow position: between recordings/session_reader.py and recordings/replay.py.
 """
@@ -17,7 +18,7 @@ import msgspec
 
 from contract.messages import LoopTiming, ParamInfo, ReplayInfo, Status
 from contract.states import RigState
-from recordings.format import SESSION_METADATA
+from recordings.format import SESSION_METADATA, TickSample
 from recordings.session_reader import Session
 
 _NO_TIMING = LoopTiming(
@@ -39,7 +40,9 @@ class Recording:
         self.name = session.path.name
         self.rig = session.rig
         """The rig the file was recorded on."""
-        self.samples = session.samples
+        self.rig_type = session.rig_type
+        """Its rig type, whose samples `samples` are."""
+        self.samples: list[TickSample] = session.samples
         by_seq = sorted(session.events, key=lambda event: event.seq)  # stable: file order
         self.events = by_seq
         self._event_seqs = [event.seq for event in by_seq]
@@ -83,7 +86,9 @@ class Recording:
         sample = self.samples[index]
         if self._statuses:
             recorded = self._statuses[max(bisect_right(self._status_seqs, sample.seq) - 1, 0)]
-            return msgspec.structs.replace(recorded, rig=rig, seq=sample.seq, replay=info)
+            return msgspec.structs.replace(
+                recorded, rig=rig, seq=sample.seq, replay=info, rig_type=self.rig_type
+            )
         return Status(
             rig=rig,
             server_version=self.server_version,
@@ -100,4 +105,5 @@ class Recording:
             consoles=0,
             deadman_timeout_s=None,
             replay=info,
+            rig_type=self.rig_type,
         )

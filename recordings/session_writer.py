@@ -1,11 +1,12 @@
 """One session file being written (recordings/format.py says what goes in it).
 
 `SessionWriter` is used from one thread only (the recorder's writer thread, or
-`biartic simulate --record`); it never touches the bus. Telemetry arrives as samples,
-is written one MCAP message per tick, and gaps in `seq` are counted as they come. A
-chunk is closed and the file fsynced at least every `FLUSH_PERIOD_S`, so that a crash
-loses at most the last second. Every OSError (disk full, a vanished directory) is
-raised to the caller, which decides what the rig's operator is told.
+`biartic simulate --record`); it never touches the bus. Telemetry arrives as samples of
+the session's rig type (contract/rig_types.py), is written one MCAP message per tick,
+and gaps in `seq` are counted as they come. A chunk is closed and the file fsynced at
+least every `FLUSH_PERIOD_S`, so that a crash loses at most the last second. Every
+OSError (disk full, a vanished directory) is raised to the caller, which decides what the
+rig's operator is told.
 Dataflow position: the recorder's disk side.
 """
 
@@ -15,6 +16,7 @@ import contextlib
 import json
 import os
 import time
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO
@@ -22,7 +24,8 @@ from typing import IO
 import msgspec
 from mcap.writer import CompressionType, Writer
 
-from contract.messages import Event, Status, TelemetrySample
+from contract.messages import Event, Status
+from contract.rig_types import DEFAULT_RIG_TYPE, rig_type_name, sample_type
 from recordings.format import (
     CHANNELS,
     DESIGN_ATTACHMENT,
@@ -31,9 +34,11 @@ from recordings.format import (
     NOTES_METADATA,
     PROFILE,
     RESULT_METADATA,
+    RIG_TYPE_KEY,
     SCHEMA_ENCODING,
     SESSION_METADATA,
     ParamSet,
+    TickSample,
     json_schema,
     schema_name,
     tick_ns,
@@ -61,24 +66,29 @@ class SessionWriter:
         design: dict[str, object] | None = None,
         toe_off_phase: float | None = None,
         device_params: str = "",
+        rig_type: str = DEFAULT_RIG_TYPE,
     ) -> None:
         """`device_params`: which device-parameter file the controllers were designed
         from, as the status's `drivers.device_params` says ("defaults": none); empty:
-        not known."""
+        not known. `rig_type` decides the telemetry's sample (UnknownRigTypeError if no
+        rig type has that name); the bypass rig's file is as it was before rig types."""
         self.path = path
         self.rig = rig
+        self.rig_type = rig_type_name(rig_type)
+        self._sample_type = sample_type(self.rig_type)
         self._file: IO[bytes] = path.open("xb")  # never overwrite a session
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library=_LIBRARY)
         self._channels: dict[str, int] = {}
         for leaf in CHANNELS:
             schema_id = self._writer.register_schema(
-                schema_name(leaf), SCHEMA_ENCODING, json_schema(leaf)
+                schema_name(leaf, self.rig_type), SCHEMA_ENCODING, json_schema(leaf, self.rig_type)
             )
             self._channels[leaf] = self._writer.register_channel(
                 topic(rig, leaf), MESSAGE_ENCODING, schema_id
             )
         self.started_utc = datetime.now(UTC)
+        rig_type_entry = {} if self.rig_type == DEFAULT_RIG_TYPE else {RIG_TYPE_KEY: self.rig_type}
         self._writer.add_metadata(
             SESSION_METADATA,
             {
@@ -91,6 +101,7 @@ class SessionWriter:
                 "mode": mode,
                 "toe_off_phase": "" if toe_off_phase is None else repr(float(toe_off_phase)),
                 "device_params": device_params,
+                **rig_type_entry,
             },
         )
         if design is not None:
@@ -112,9 +123,15 @@ class SessionWriter:
 
     # messages ---------------------------------------------------------------------------
 
-    def add_samples(self, samples: list[TelemetrySample]) -> None:
+    def add_samples(self, samples: Sequence[TickSample]) -> None:
+        """Samples of the session's rig type (TypeError for another's), in tick order."""
         channel, received = self._channels["telemetry"], time.time_ns()
         for sample in samples:
+            if type(sample) is not self._sample_type:
+                raise TypeError(
+                    f"a {type(sample).__name__} in a session of rig type {self.rig_type!r}, "
+                    f"whose telemetry is {self._sample_type.__name__}"
+                )
             seq = sample.seq
             last = self.last_seq
             if last is not None and seq <= last:
