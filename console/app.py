@@ -13,6 +13,10 @@ server's or a replay's. A replay (`Status.replay` set) gets the "Replay" folder
 own: the leg's geometry and the plots from its description (biartic/<rig>/description;
 the nominal rig's for a rig without one), the parameters' controls from its status, the
 "Identify" folder's experiments (console/identify_panel.py) from its description too.
+The rig's type (contract/rig_types.py) picks the scene: a test robot's description (kind
+`testrobot`) gets the robot (console/robot_scene.py), any other the bypass rig's leg
+(console/leg_scene.py); a rig without a description is drawn as its type's nominal rig,
+the type as its status says it.
 
 E-STOP never waits behind a slider: viser sends a panel's GUI input through one 50 ms
 throttle that keeps only the latest message, so the E-STOP button lives in a panel of
@@ -41,10 +45,14 @@ from console.plots import Plots
 from console.replay_panel import ReplayPanel
 from console.rig_client import RigClient
 from console.rig_list import LiveRigs, RigPicker, rig_choices
+from console.robot_scene import RobotScene
 from console.status_view import details_markdown, events_markdown, status_html, status_view
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+from contract.description import RIG_TYPE as BYPASS
 from contract.description import RigDescription
-from contract.messages import RecorderStatus, Status
+from contract.messages import RecorderStatus, Status, TelemetrySample
+from contract.testrobot import RIG_TYPE as TESTROBOT
+from contract.testrobot import RobotGeometry, RobotSample, robot_plot_groups
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 _SCENE_PERIOD_S = 1.0 / 25.0
@@ -101,10 +109,11 @@ class Console:
         self.plots = Plots(gui, plots_tab, self.rig.window, options.window_s)
         self.plots_panel.dock_left()
         self.plots_panel.set_width(560)
-        self._nominal = RigDescription()
-        self.description = self._nominal
-        """What the leg and the plots are drawn for: the rig's, or the nominal rig's."""
-        self.leg = LegScene(self.server.scene, self.description.geometry)
+        self._nominal = nominal_descriptions()
+        self.description = self._nominal[BYPASS]
+        """What the scene and the plots are drawn for: the rig's, or its type's nominal rig's."""
+        self.scene: LegScene | RobotScene = LegScene(self.server.scene, self.description.geometry)
+        """The bypass rig's leg, or the test robot: what the description's kind asks for."""
         figures = Path(tempfile.mkdtemp(prefix="biartic-console-"))
         self.experiments = ExperimentWatch(self.rig.capture, figures)
         """The experiments' progress and fits, for every operator's "Identify" folder."""
@@ -243,29 +252,51 @@ class Console:
         last = time.monotonic()
         while not self._stop.wait(_SCENE_PERIOD_S):
             now = time.monotonic()
-            self._follow_description(self.rig.description)
+            self._follow_description(self.rig.description, self.rig.rig_type)
             latest = self.rig.latest
             status = self.rig.status
+            scene = self.scene
             # one group of messages per frame: the browsers apply it at once, and viser's
             # event loop wakes once instead of for each of the leg's twenty updates
             with self.server.atomic():
-                if latest is not None:
-                    self.leg.update(latest, _gait_speed_m_s(status), now - last)
+                # a sample of another type than the scene's (the type just changed) waits
+                if isinstance(scene, LegScene) and isinstance(latest, TelemetrySample):
+                    scene.update(latest, _gait_speed_m_s(status), now - last)
+                elif isinstance(scene, RobotScene) and isinstance(latest, RobotSample):
+                    scene.update(latest, now - last)
                 self.plots.refresh(now)
             last = now
             if now >= self._next_status_s:
                 self._next_status_s = now + _STATUS_PERIOD_S
                 self._refresh_status(status)
 
-    def _follow_description(self, described: RigDescription | None) -> None:
-        """Draw the rig as it describes itself; a rig without a description as nominal."""
-        description = self._nominal if described is None else described
+    def _follow_description(self, described: RigDescription | None, rig_type: str) -> None:
+        """Draw the rig as it describes itself; a rig without a description as its type's
+        nominal rig (the bypass rig's for a type the console does not draw)."""
+        nominal = self._nominal.get(rig_type, self._nominal[BYPASS])
+        description = nominal if described is None else described
         if description is self.description:
             return
         self.description = description
         with self.server.atomic():
-            self.leg.set_geometry(description.geometry)
+            self._draw(description)
             self.plots.show(description.plots)
+
+    def _draw(self, description: RigDescription) -> None:
+        """The scene of the description's kind, with its geometry; another kind's goes."""
+        scene = self.scene
+        if description.kind == TESTROBOT:
+            robot = RobotGeometry() if description.robot is None else description.robot
+            if isinstance(scene, RobotScene):
+                scene.set_geometry(robot)
+            else:
+                scene.remove()
+                self.scene = RobotScene(self.server.scene, robot)
+        elif isinstance(scene, LegScene):
+            scene.set_geometry(description.geometry)
+        else:
+            scene.remove()
+            self.scene = LegScene(self.server.scene, description.geometry)
 
     def _refresh_status(self, status: Status | None) -> None:
         view = status_view(
@@ -305,6 +336,7 @@ class Console:
             operator.controls.show_live(status.replay is None)
             operator.controls.show_server_values(status)
         operator.controls.show_recorder(recorder)
+        operator.identify.show_folder(self.rig.rig_type == BYPASS)
         operator.identify.show(identify, self.description.experiments)
 
     def stop(self) -> None:
@@ -316,6 +348,13 @@ class Console:
         self.live_rigs.close()
         self.rig.close()
         self.experiments.close()
+
+
+def nominal_descriptions() -> dict[str, RigDescription]:
+    """What a rig of each type the console draws looks like until (or unless) it says:
+    the contract's defaults, the test robot's with Table 1's geometry and its plots."""
+    robot = RigDescription(rig_type=TESTROBOT, robot=RobotGeometry(), plots=robot_plot_groups())
+    return {BYPASS: RigDescription(), TESTROBOT: robot}
 
 
 def _gait_speed_m_s(status: Status | None) -> float:

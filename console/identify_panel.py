@@ -11,7 +11,8 @@ simulated wearer takes its poses itself) and "Stop experiment"; E-STOP stays whe
 is. When it ends, `ExperimentWatch` (one per console) hands a completed run to the
 fitter's thread and every operator's folder shows the fitted values and the figure, or
 why there is none. A rig that lists no experiments (a replay, an older server) gets a
-note instead of the controls.
+note instead of the controls; a rig of another type than the bypass rig (the test
+robot) does not get the folder at all.
 Dataflow position: the console, between a browser and the rig client.
 """
 
@@ -221,6 +222,11 @@ class IdentifyPanel:
             self.error.content = shown
 
     # following the rig, in the refresh loop's thread ------------------------------------
+
+    def show_folder(self, shown: bool) -> None:
+        """The folder is the bypass rig's: hidden for a rig of another type."""
+        if self._folder.visible != shown:
+            self._folder.visible = shown
 
     def show(self, view: IdentifyView, experiments: list[ExperimentInfo]) -> None:
         self._show_experiments(experiments)

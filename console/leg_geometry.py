@@ -210,6 +210,17 @@ def torque_arc(
     return arc.astype(np.float32), head.astype(np.float32)
 
 
+def stripe_positions(belt_travel_m: float) -> npt.NDArray[np.float32]:
+    """The belt's stripes after the belt moved `belt_travel_m` backward (-x) under the
+    walker, wrapping at its ends."""
+    x0 = -BELT_LENGTH_M / 2.0
+    offsets = (np.arange(STRIPE_COUNT) * STRIPE_SPACING_M - belt_travel_m) % BELT_LENGTH_M
+    positions = np.zeros((STRIPE_COUNT, 3), dtype=np.float32)
+    positions[:, 0] = x0 + offsets
+    positions[:, 2] = 0.002
+    return positions
+
+
 def side_view_position(aspect: float) -> Vec:
     """Camera position from which a canvas of this width/height ratio shows the leg whole.
 

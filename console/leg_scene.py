@@ -81,7 +81,6 @@ from console.leg_geometry import (
     SIDE_VIEW_FOV_RAD,
     SIDE_VIEW_LOOK_AT_M,
     STRIPE_COUNT,
-    STRIPE_SPACING_M,
     TORQUE_HIDDEN_BELOW_NM,
     Rgb,
     Vec,
@@ -93,6 +92,7 @@ from console.leg_geometry import (
     drawn_ankle_rad,
     leg_points,
     side_view_position,
+    stripe_positions,
     torque_arc,
 )
 from console.leg_parts import (
@@ -149,6 +149,19 @@ def side_view(client: viser.ClientHandle) -> None:
     camera.on_update(reframe)
 
 
+def studio_lights(scene: viser.SceneApi) -> None:
+    """The scene's lights, +z up, no environment map; the same for every rig type."""
+    scene.configure_environment_map(None)
+    scene.configure_default_lights(enabled=False, cast_shadow=False)
+    scene.set_up_direction("+z")
+    scene.add_light_ambient("/leg_lights/ambient", intensity=0.9)
+    scene.add_light_hemisphere(
+        "/leg_lights/sky", sky_color=(235, 240, 255), ground_color=(90, 85, 80), intensity=0.8
+    )
+    scene.add_light_directional("/leg_lights/key", intensity=2.2, position=(1.0, -2.5, 3.0))
+    scene.add_light_directional("/leg_lights/back", intensity=0.7, position=(-2.0, 1.5, 1.0))
+
+
 _KNEE_ARC = (KNEE_ARC_RADIUS_M, 0.0)
 """Radius and start angle of the knee torque arc: from the front of the knee."""
 _ANKLE_ARC = (ANKLE_ARC_RADIUS_M, math.pi / 2.0)
@@ -198,16 +211,7 @@ class LegScene:
         self._belt_travel_m = 0.0
         self._last_seq: int | None = None
 
-        scene.configure_environment_map(None)
-        scene.configure_default_lights(enabled=False, cast_shadow=False)
-        scene.set_up_direction("+z")
-        scene.add_light_ambient("/leg_lights/ambient", intensity=0.9)
-        scene.add_light_hemisphere(
-            "/leg_lights/sky", sky_color=(235, 240, 255), ground_color=(90, 85, 80), intensity=0.8
-        )
-        scene.add_light_directional("/leg_lights/key", intensity=2.2, position=(1.0, -2.5, 3.0))
-        scene.add_light_directional("/leg_lights/back", intensity=0.7, position=(-2.0, 1.5, 1.0))
-
+        studio_lights(scene)
         self._build_treadmill(scene)
         self._build_leg(scene, self._geometry)
         self._apply()
@@ -216,6 +220,12 @@ class LegScene:
     def geometry(self) -> RigGeometry:
         """The rig geometry the leg is drawn with."""
         return self._geometry
+
+    def remove(self) -> None:
+        """Take the leg and its treadmill off the scene (another rig type is drawn); the
+        lights stay."""
+        for node in (*self._treadmill, self._stripes, self._pelvis, self._thigh, self._cable):
+            node.remove()
 
     def set_geometry(self, geometry: RigGeometry) -> None:
         """Draw the leg of another rig (another server's description): rebuilt, same pose."""
@@ -230,8 +240,7 @@ class LegScene:
     # building ---------------------------------------------------------------------------
 
     def _build_treadmill(self, scene: viser.SceneApi) -> None:
-        for part in TREADMILL_PARTS:
-            add_part(scene, "/treadmill", part)
+        self._treadmill = [add_part(scene, "/treadmill", part) for part in TREADMILL_PARTS]
         vertices, faces = box_mesh(0.025, BELT_WIDTH_M - 0.04, 0.004)
         self._stripes = scene.add_batched_meshes_simple(
             "/treadmill/stripes",
@@ -396,14 +405,7 @@ class LegScene:
 
     def _stripe_positions(self) -> npt.NDArray[np.float32]:
         """The belt's top moves backward (-x) under the walker, wrapping at its ends."""
-        x0 = -BELT_LENGTH_M / 2.0
-        offsets = (np.arange(STRIPE_COUNT) * STRIPE_SPACING_M - self._belt_travel_m) % (
-            BELT_LENGTH_M
-        )
-        positions = np.zeros((STRIPE_COUNT, 3), dtype=np.float32)
-        positions[:, 0] = x0 + offsets
-        positions[:, 2] = 0.002
-        return positions
+        return stripe_positions(self._belt_travel_m)
 
     # read-only views, for the console's tests -------------------------------------------
 

@@ -10,7 +10,10 @@ the server's reason. Requests go through one worker per browser that sends
 the newest value of each parameter, so a dragged slider never queues up stale ones.
 While the rig is a replay the buttons and the recorder's controls are hidden and the
 parameters only show the recorded values; E-STOP stays (a replay answers it with an
-error, which shows here).
+error, which shows here). The buttons follow the rig's type (`Status.rig_type`): the
+bypass rig has Calibrate, the test robot Home (idle only) instead, and its Start is
+disabled, with a hint and a note saying why, until its status says it is homed; the
+server refuses both anyway, the page only does not offer what would be refused.
 Dataflow position: the console, between a browser and the rig client.
 """
 
@@ -24,12 +27,19 @@ from typing import Any
 import viser
 
 from console.rig_client import RigClient
-from console.status_view import error_markdown
+from console.status_view import error_markdown, needs_homing
+from contract.description import LEGACY_RIG_TYPES
+from contract.description import RIG_TYPE as BYPASS
 from contract.messages import ParamInfo, RecorderStatus, Status
+from contract.testrobot import RIG_TYPE as TESTROBOT
 
-BUTTONS = ("Start", "Stop", "Reset", "Marker", "Calibrate")
+BUTTONS = ("Start", "Stop", "Reset", "Marker", "Calibrate", "Home")
 """Each sends its command (its label in lower case); "Calibrate" only while idle, which
 the server checks: a refusal shows here, the calibration's result in the events."""
+RIG_TYPE_BUTTONS = {"Calibrate": BYPASS, "Home": TESTROBOT}
+"""The buttons only one rig type has; the others are every rig's."""
+START_NOT_HOMED = "Home the robot first: the server refuses Start until it found its zero"
+HOME_NOTE = "**Not homed:** press Home (in idle) before Start."
 REPLAY_NOTE = "**Replay: controls of the live rig are off.**"
 
 
@@ -75,6 +85,8 @@ class OperatorControls:
         self.shapes: tuple[ControlShape, ...] = ()
         """What the controls were built from."""
         self.buttons: list[viser.GuiButtonHandle] = []
+        self.rig_type = BYPASS
+        """The type of the rig the buttons are for, as its status says."""
         self.live = True
         """False while the rig is a replay: nothing here but E-STOP is sent."""
         # explicit orders: the parameters' controls come later, between note and error
@@ -82,8 +94,9 @@ class OperatorControls:
         with self._folder:
             self.replay_note = gui.add_markdown(REPLAY_NOTE, visible=False, order=0)
             self.error = gui.add_markdown("", order=2)
+            self.home_note = gui.add_markdown(HOME_NOTE, visible=False, order=2.5)
             for k, label in enumerate(BUTTONS):
-                button = gui.add_button(label, order=3 + k)
+                button = gui.add_button(label, order=3 + k, visible=self._shown(label))
                 button.on_click(self._on_button)
                 self.buttons.append(button)
         self.recording = gui.add_folder("Recording", order=11)
@@ -197,11 +210,36 @@ class OperatorControls:
         self.forget_pending()
         self.replay_note.visible = not live
         for button in self.buttons:
-            button.visible = live
+            button.visible = self._shown(button.label)
+        if not live:
+            self.home_note.visible = False
         for handle in list(self.inputs.values()):
             handle.disabled = not live
         self.recording.visible = live
         self._show_error("")
+
+    def _shown(self, label: str) -> bool:
+        only = RIG_TYPE_BUTTONS.get(label)
+        return self.live and (only is None or only == self.rig_type)
+
+    def button(self, label: str) -> viser.GuiButtonHandle:
+        """The button of this label (BUTTONS)."""
+        return next(button for button in self.buttons if button.label == label)
+
+    def show_rig(self, status: Status) -> None:
+        """The buttons of the rig's type; a test robot's Start only once it is homed, its
+        Home only in idle."""
+        rig_type = LEGACY_RIG_TYPES.get(status.rig_type, status.rig_type)
+        if rig_type != self.rig_type:
+            self.rig_type = rig_type
+            for button in self.buttons:
+                button.visible = self._shown(button.label)
+        unhomed = needs_homing(status)
+        start = self.button("Start")
+        start.disabled = unhomed
+        start.hint = START_NOT_HOMED if unhomed else None
+        self.button("Home").disabled = status.state != "idle"
+        self.home_note.visible = unhomed and self.live
 
     def forget_pending(self) -> None:
         """After a rig switch: no parameter moved for the old rig goes to the new one."""
@@ -230,7 +268,8 @@ class OperatorControls:
 
     def show_server_values(self, status: Status) -> None:
         """Follow the server: its parameters' controls, and their values (changes from
-        other consoles), except what is being sent."""
+        other consoles), except what is being sent; the buttons of its type."""
+        self.show_rig(status)
         self._build_inputs(status.params)
         self._show_values({name: info.value for name, info in status.params.items()})
 

@@ -4,10 +4,12 @@ Which plots there are is the rig's: the plot groups of its description
 (contract/description.py), the nominal rig's five until the server answers: "Ankle torque
 [Nm]" (M_ref, M_ankle, M_P, M_B = r_ankle F_B), "Ankle angle [deg]" (alpha, alpha_H),
 "Bowden force [N]" (desired, measured), "Knee torque [Nm]", "Gait phase [-]". Each series
-is a telemetry field times its scale; a field the console's telemetry does not have is
-left out. Redrawn 8 times a second with 120 min/max buckets per series (240 points,
-float64 as viser sends them): about 1.9 kB per series and redraw, 11 series, about
-250 kB/s. "Freeze plots" holds the picture. An empty window (a rig switch, a replay's
+is a telemetry field times its scale; a field the rig type's sample does not have is
+left out (the test robot's five: contract/testrobot.py `robot_plot_groups`), and the
+plots are redrawn when the console learns another rig type. Redrawn 8 times a second
+with 120 min/max buckets per series (240 points, float64 as viser sends them): about
+1.9 kB per series and redraw, 11 series, about 250 kB/s. "Freeze plots" holds the
+picture. An empty window (a rig switch, a replay's
 seek before its next sample) empties the plots.
 Dataflow position: the console, between the rolling window and the page.
 """
@@ -20,7 +22,7 @@ import numpy as np
 import viser
 from viser import uplot
 
-from console.plot_buffer import PLOTTED_FIELDS, RollingColumns, minmax_decimate
+from console.plot_buffer import RollingColumns, minmax_decimate
 from contract.description import PlotGroup, PlotSeries, RigDescription
 
 BUCKETS = 120
@@ -29,11 +31,12 @@ _PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#999999")
 """Colours of series whose group does not name one."""
 
 
-def drawable(groups: list[PlotGroup]) -> list[PlotGroup]:
-    """The groups with only the series the telemetry has; a group left empty goes."""
+def drawable(groups: list[PlotGroup], fields: tuple[str, ...]) -> list[PlotGroup]:
+    """The groups with only the series the telemetry (of these fields) has; a group left
+    empty goes."""
     out = []
     for group in groups:
-        series = [s for s in group.series if s.field in PLOTTED_FIELDS]
+        series = [s for s in group.series if s.field in fields]
         if series:
             out.append(PlotGroup(title=group.title, unit=group.unit, series=series))
     return out
@@ -61,6 +64,9 @@ class Plots:
         self.handles: list[viser.GuiUplotHandle] = []
         self.groups: list[PlotGroup] = []
         """The plots on the page, in order."""
+        self._asked: list[PlotGroup] = []
+        """The groups last asked for, before `drawable` (redrawn when the fields change)."""
+        self._fields: tuple[str, ...] = ()
         self.newest_tick_ns = 0
         """tick_monotonic_ns of the newest sample drawn (for the console's bench)."""
         self._blank = True
@@ -68,7 +74,9 @@ class Plots:
 
     def show(self, groups: list[PlotGroup]) -> None:
         """Draw these plot groups (a rig's description) from now on; the same ones: nothing."""
-        groups = drawable(groups)
+        self._asked = groups
+        self._fields = self._window.fields
+        groups = drawable(groups, self._fields)
         if groups == self.groups:
             return
         for handle in self.handles:
@@ -100,12 +108,13 @@ class Plots:
         if now_s < self._next_s or self.frozen.value:
             return
         self._next_s = max(self._next_s + REDRAW_PERIOD_S, now_s)  # 8 per second, no drift
-        rows = self._window.window(self._window_s)
-        if len(rows) < 2:
+        rows, i = self._window.labelled_window(self._window_s)
+        if tuple(i) != self._fields:  # another rig type's samples: its fields, its plots
+            self.show(self._asked)
+        if len(rows) < 2 or tuple(i) != self._fields:
             self._clear()
             return
         self._blank = False
-        i = self._window.index
         t = rows[:, i["t_s"]]
         for handle, group in zip(self.handles, self.groups, strict=True):
             ys = np.column_stack([s.scale * rows[:, i[s.field]] for s in group.series])

@@ -18,6 +18,11 @@ seek, a server's restart), the rolling window is cleared and the events after th
 position are dropped, so the plots and the events show only the new position's.
 Every sample and event also goes to `capture` (console/experiment_capture.py), which
 keeps an identification experiment's, from its begin to its end, for the fit.
+The telemetry's shape is the rig type's (contract/rig_types.py): the client decodes it
+with the sample type of the type its status or description names, the bypass rig's until
+one does. When the type changes (another rig, or a server of another type on the same
+name) the newest sample, the rolling window (then with the new type's fields) and the
+capture start over; a sample of a type the contract does not know counts as a bad message.
 Dataflow position: the console, between the bus and the page.
 """
 
@@ -36,6 +41,7 @@ import zenoh
 from console.experiment_capture import ExperimentCapture
 from console.plot_buffer import RollingColumns
 from contract.bus import RigKeys, zenoh_config
+from contract.description import RIG_TYPE as BYPASS
 from contract.description import RigDescription
 from contract.messages import (
     Event,
@@ -46,9 +52,21 @@ from contract.messages import (
     decode_telemetry,
 )
 from contract.requests import CommandRequest, RecorderRequest, ReplayControl
+from contract.rig_types import (
+    DEFAULT_RIG_TYPE,
+    UnknownRigTypeError,
+    decode_samples,
+    rig_type_name,
+    sample_fields,
+)
+from contract.testrobot import RIG_TYPE as TESTROBOT
+from contract.testrobot import RobotSample
 
 _QUERY_TIMEOUT_S = 2.0
 _HEARTBEAT_PERIOD_S = 0.25
+
+Sample = TelemetrySample | RobotSample
+"""A telemetry sample of any rig type the console draws."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,9 +77,7 @@ class ParamsAnswer:
     error: str = ""
 
 
-def is_discontinuity(
-    last_seq: int, last_t_s: float, first: TelemetrySample, window_s: float
-) -> bool:
+def is_discontinuity(last_seq: int, last_t_s: float, first: Sample, window_s: float) -> bool:
     """Whether `first` does not continue the stream that ended at (last_seq, last_t_s).
 
     A seek of a replay or a restarted server: `seq` goes backwards (or repeats), or the
@@ -100,7 +116,7 @@ class RigClient:
         self.capture = ExperimentCapture()
         """The running experiment's every sample and event (the window keeps 5 s)."""
         self.bad_messages = 0
-        self.latest: TelemetrySample | None = None
+        self.latest: Sample | None = None
         self.latest_received_s = 0.0
         """time.monotonic() when the newest telemetry arrived; 0 before the first."""
         self.status: Status | None = None
@@ -110,6 +126,9 @@ class RigClient:
         self.server_alive = False
         self.description: RigDescription | None = None
         """What the rig says it is; None until it answered (or when it has no answer)."""
+        self.rig_type = DEFAULT_RIG_TYPE
+        """The rig's type as its status or description names it (today's name); the
+        bypass rig until one does."""
         self._describe = threading.Event()
         """Set when a rig's token appeared: its description is to be asked for."""
         self._generation = 0
@@ -142,6 +161,24 @@ class RigClient:
         self.events.clear()
         self.server_alive = False
         self.description = None
+        self.rig_type = DEFAULT_RIG_TYPE
+        self.window.set_fields(sample_fields(DEFAULT_RIG_TYPE))
+        self.window.clear()
+        self.capture.clear()
+
+    def _follow_type(self, rig_type: str) -> None:
+        """Decode the telemetry as `rig_type`'s from now on; with self._lock held."""
+        try:
+            name = rig_type_name(rig_type)
+        except UnknownRigTypeError:
+            name = rig_type
+        if name == self.rig_type:
+            return
+        self.rig_type = name
+        self.latest = None
+        self.latest_received_s = 0.0
+        if name in (BYPASS, TESTROBOT):
+            self.window.set_fields(sample_fields(name))
         self.window.clear()
         self.capture.clear()
 
@@ -185,17 +222,19 @@ class RigClient:
     # has moved on: the check is made under the lock that the switch takes.
 
     def _on_telemetry(self, generation: int, sample: zenoh.Sample) -> None:
+        with self._lock:
+            rig_type = self.rig_type
         try:
-            samples = decode_telemetry(sample.payload.to_bytes())
-        except (msgspec.DecodeError, msgspec.ValidationError):
+            samples = _decoded(sample.payload.to_bytes(), rig_type)
+        except (msgspec.DecodeError, msgspec.ValidationError, UnknownRigTypeError):
             self.bad_messages += 1
             return
         if not samples:
             return
         first = samples[0]
         with self._lock:
-            if generation != self._generation:
-                return
+            if generation != self._generation or rig_type != self.rig_type:
+                return  # another rig's, or the type changed while it was decoded
             last = self.latest
             if last is not None and is_discontinuity(last.seq, last.t_s, first, self.window_s):
                 self.window.clear()
@@ -203,7 +242,9 @@ class RigClient:
                 self.events.clear()
                 self.events.extend(kept)
             self.window.extend(samples)
-            self.capture.add_samples(samples)
+            bypass = [s for s in samples if isinstance(s, TelemetrySample)]
+            if bypass:  # experiments are the bypass rig's
+                self.capture.add_samples(bypass)
             self.latest = samples[-1]
             self.latest_received_s = time.monotonic()
 
@@ -216,6 +257,7 @@ class RigClient:
         with self._lock:
             if generation == self._generation:
                 self.status = status
+                self._follow_type(status.rig_type)
 
     def _on_recorder(self, generation: int, sample: zenoh.Sample) -> None:
         try:
@@ -303,6 +345,8 @@ class RigClient:
             with self._lock:
                 if generation == self._generation:
                     self.description = description
+                    if description is not None:
+                        self._follow_type(description.kind)
 
     def telemetry_age_s(self) -> float:
         """Seconds since the newest telemetry arrived (infinite before the first)."""
@@ -378,6 +422,16 @@ class RigClient:
         with self._switch_lock:
             self._undeclare()
         self._session.close()  # type: ignore[no-untyped-call]
+
+
+def _decoded(payload: bytes, rig_type: str) -> list[TelemetrySample] | list[RobotSample]:
+    """One telemetry message as the rig type's samples."""
+    if rig_type == BYPASS:
+        return decode_telemetry(payload)
+    if rig_type == TESTROBOT:
+        robot: list[RobotSample] = decode_samples(payload, TESTROBOT)
+        return robot
+    raise UnknownRigTypeError(rig_type)
 
 
 def _encoded(request: dict[str, object], declared: object) -> bytes | str:

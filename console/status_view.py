@@ -2,8 +2,10 @@
 
 A live rig shows its state in its colour; a replay (a status with `replay` set) shows
 a REPLAY badge instead, with the file and the playhead, and the state the recording
-had there only as a detail. Kept apart from viser so the wording and the colours are
-tested without a browser.
+had there only as a detail. A test robot (`Status.rig_type` testrobot) also says whether
+it is homed (`Status.drivers["homed"]`): idle and not homed, the detail says to home it
+before Start, and HOMING is a state of its own. Kept apart from viser so the wording and
+the colours are tested without a browser.
 Dataflow position: the console, between the rig client and the page.
 """
 
@@ -13,6 +15,13 @@ import html
 from dataclasses import dataclass
 
 from contract.messages import Event, RecorderStatus, ReplayInfo, Status, TelemetrySample
+from contract.testrobot import (
+    LOWER_LIMIT_SWITCH,
+    ROTARY_LIMIT_SWITCH,
+    UPPER_LIMIT_SWITCH,
+    RobotSample,
+)
+from contract.testrobot import RIG_TYPE as TESTROBOT
 
 STALE_AFTER_S = 0.5
 """No telemetry for this long: the page says the data is stale."""
@@ -23,8 +32,16 @@ _STATE_LOOK = {
     "stopping": ("STOPPING", "#b7791f"),
     "estop": ("E-STOP", "#c62828"),
     "fault": ("FAULT", "#c62828"),
+    "homing": ("HOMING", "#1f6fb2"),
 }
 REPLAY_LOOK = ("REPLAY", "#5b3a8c")
+NOT_HOMED = "not homed: Home before Start"
+"""The detail of an idle test robot that has not found its zero yet."""
+_SWITCH_NAMES = (
+    (UPPER_LIMIT_SWITCH, "upper"),
+    (LOWER_LIMIT_SWITCH, "lower"),
+    (ROTARY_LIMIT_SWITCH, "rotary home"),
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +91,8 @@ def status_view(
     else:
         headline, colour = _STATE_LOOK.get(status.state, (status.state.upper(), "#5f6b7a"))
         detail = "; ".join(status.faults) if status.faults else ""
+        if not detail and status.state == "idle" and needs_homing(status):
+            detail = NOT_HOMED
     if estop_requested and (status is None or status.state != "estop"):
         headline, colour, detail = (
             "E-STOP requested",
@@ -81,6 +100,20 @@ def status_view(
             "waiting for the server to confirm",
         )
     return StatusView(headline, colour, detail, warning)
+
+
+def is_testrobot(status: Status | None) -> bool:
+    return status is not None and status.rig_type == TESTROBOT
+
+
+def is_homed(status: Status | None) -> bool:
+    """The test robot found its zero (`drivers["homed"]` is yes); any other rig: True."""
+    return not is_testrobot(status) or (status is not None and status.drivers.get("homed") == "yes")
+
+
+def needs_homing(status: Status | None) -> bool:
+    """A test robot that has not found its zero: the server refuses Start."""
+    return is_testrobot(status) and not is_homed(status)
 
 
 def status_html(view: StatusView) -> str:
@@ -129,16 +162,19 @@ def recorder_line(recorder: RecorderStatus | None) -> str:
 
 def details_markdown(
     status: Status | None,
-    latest: TelemetrySample | None,
+    latest: TelemetrySample | RobotSample | None,
     recorder: RecorderStatus | None = None,
     rig: str = "",
 ) -> str:
-    """Gait phase, stride time, loop timing, the loop's set-up and the recorder."""
+    """Gait phase, stride time (the robot: stance or swing, F_GV, the closed switches),
+    loop timing, the loop's set-up and the recorder."""
     lines = []
-    if latest is not None:
+    if isinstance(latest, TelemetrySample):
         lines.append(
             f"**Gait phase** {latest.gait_phase:.2f} · **stride time** {latest.stride_time_s:.2f} s"
         )
+    elif latest is not None:
+        lines.append(robot_line(latest))
     if status is not None:
         loop = status.loop_last_second
         lines.append(
@@ -156,12 +192,25 @@ def details_markdown(
     return "  \n".join(lines) or waiting
 
 
+def robot_line(sample: RobotSample) -> str:
+    """The test robot's gait: phase, stance or swing, the ground force, closed switches."""
+    closed = [name for bit, name in _SWITCH_NAMES if sample.limit_switches & bit]
+    switches = ", ".join(closed) if closed else "none"
+    return (
+        f"**Gait phase** {sample.gait_phase:.2f} · {'stance' if sample.stance else 'swing'} · "
+        f"**F_GV** {sample.ground_force_N:.0f} N · **switches closed** {switches}"
+    )
+
+
 def drivers_line(drivers: dict[str, str]) -> str:
-    """The drivers' kind and health, the newest sample's age and, on a bus, its counts."""
+    """The drivers' kind and health, the newest sample's age, whether a test robot is
+    homed and, on a bus, its counts."""
     line = (
         f"**Drivers** {drivers.get('kind', '?')} · {drivers.get('health', '?')} · "
         f"newest sample {drivers.get('newest_sample_age_ms', '?')} ms old"
     )
+    if "homed" in drivers:
+        line += f" · **homed** {drivers['homed']}"
     if drivers.get("kind") not in (None, "simulated") and "late_frames" in drivers:
         line += (
             f" · {drivers['late_frames']} late frames in {drivers.get('short_cycles', '?')} "
