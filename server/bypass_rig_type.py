@@ -11,7 +11,7 @@ Dataflow position: a declaration read at start-up (server/rig_types.py lists it)
 from __future__ import annotations
 
 from contract.description import RIG_TYPE, RigDescription, Segments
-from drivers.backends import load_device_params
+from drivers.backends import DRIVERS, load_device_params
 from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
 from server.description import describe_rig
 from server.loop_body import ReadyReport
@@ -46,6 +46,7 @@ BYPASS_RIG_TYPE = RigType(
     make_loop=RigLoop,
     prepare_change=prepare_change,
     describe=_describe,
+    drivers=DRIVERS,
     commands=COMMANDS,
     check_spec=_check,
 )

@@ -34,7 +34,6 @@ from pathlib import Path
 from contract.bus import check_rig_name
 from contract.rig_types import UnknownRigTypeError
 from drivers.backends import (
-    DRIVERS,
     CanConfig,
     CanConfigError,
     DeviceParamsError,
@@ -178,10 +177,12 @@ def _rig_section(path: Path, rig: dict[str, object]) -> tuple[str, RigType, str]
         kind = rig_type(type_name)
     except UnknownRigTypeError as error:
         raise RigConfigError(path, "rig.type", str(error)) from None
-    drivers = rig.pop("drivers", "sim")
-    if not isinstance(drivers, str) or drivers not in DRIVERS:
-        known = ", ".join(DRIVERS)
-        raise RigConfigError(path, "rig.drivers", f"{drivers!r} is not one of {known}")
+    drivers = rig.pop("drivers", kind.drivers[0])
+    if not isinstance(drivers, str) or drivers not in kind.drivers:
+        known = ", ".join(kind.drivers)
+        raise RigConfigError(
+            path, "rig.drivers", f"{drivers!r} is not one of {known} (rig type {kind.name!r})"
+        )
     for extra in rig:
         raise RigConfigError(path, f"rig.{extra}", "unknown field (known: name, type, drivers)")
     return name, kind, drivers

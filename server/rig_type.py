@@ -43,6 +43,8 @@ class RigType:
     """(current, new, who) -> what `LoopBody.change_params` takes, built off the loop."""
     describe: Callable[[RigSpec, ReadyReport | None], RigDescription]
     """The description on the bus: before the loop is up (None) and from its report."""
+    drivers: tuple[str, ...]
+    """The backends it has (`[rig] drivers`), the first the default."""
     commands: tuple[str, ...]
     """The commands its body takes (besides `inject` where the backend has drills)."""
     settings_from_toml: Callable[[Mapping[str, Any]], Any] | None = None
