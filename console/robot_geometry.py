@@ -55,6 +55,9 @@ GROUND_FORCE_HIDDEN_BELOW_N = 1.0
 GROUND_FORCE_STEP_N = 5.0
 """The arrow's length follows the force in steps, so a foot at rest sends nothing."""
 ARROW_HEAD_M = 0.04
+GROUND_FORCE_Y_M = -0.09
+"""The arrow is drawn this far on the camera's side of the leg, so the shank does not
+hide it."""
 
 SWITCH_OPEN: Rgb = (70, 72, 78)
 SWITCH_CLOSED: Rgb = (255, 190, 0)
@@ -119,13 +122,14 @@ def column_span_m(g: RobotGeometry) -> tuple[float, float]:
 
 
 def ground_force_arrow(foot: Vec, ground_force_N: float) -> npt.NDArray[np.float32] | None:
-    """The belt's push on the foot, F_GV (sec. 3.4), as an arrow up from the load cell,
-    shape (1, 2, 3); None when it is below GROUND_FORCE_HIDDEN_BELOW_N (swing)."""
+    """The belt's push on the foot, F_GV (sec. 3.4), as an arrow up from the load cell
+    (GROUND_FORCE_Y_M to the camera's side), shape (1, 2, 3); None when it is below
+    GROUND_FORCE_HIDDEN_BELOW_N (swing)."""
     if not math.isfinite(ground_force_N) or ground_force_N < GROUND_FORCE_HIDDEN_BELOW_N:
         return None
     stepped = max(round(ground_force_N / GROUND_FORCE_STEP_N), 1) * GROUND_FORCE_STEP_N
     length = min(stepped * GROUND_FORCE_M_PER_N, GROUND_FORCE_MAX_M)
-    start = foot.astype(np.float64)
+    start = foot.astype(np.float64) + np.array([0.0, GROUND_FORCE_Y_M, 0.0])
     end = start + np.array([0.0, 0.0, length])
     return np.stack([start, end])[None].astype(np.float32)
 

@@ -17,8 +17,10 @@ from console.robot_geometry import (
     COLUMN_SIZE_M,
     COLUMN_Y_M,
     FOOT_HEEL_SHARE,
+    SWITCH_X_M,
     Rgb,
     column_span_m,
+    switch_heights_m,
 )
 from contract.testrobot import RobotGeometry
 
@@ -35,18 +37,21 @@ _SOLE: Rgb = (25, 25, 25)
 
 
 def column_parts(g: RobotGeometry) -> tuple[Part, ...]:
-    """The vertical stage's column and its ballscrew, in the world (static)."""
+    """The vertical stage's column and its ballscrew, in the world (static), and the
+    bracket of the limit switches, from below the lower one to above the upper one."""
     bottom, top = column_span_m(g)
     height, middle = top - bottom, (top + bottom) / 2.0
     sx, sy = COLUMN_SIZE_M
+    upper, lower = switch_heights_m(g)
+    span = upper - lower + CARRIAGE_HEIGHT_M + 0.06
     return (
         ("column", "box", (sx, sy, height), _ALUMINIUM, (0.0, COLUMN_Y_M, middle), False),
         ("ballscrew", "cylinder", (0.012, height - 0.04), _STEEL,
          (0.0, COLUMN_Y_M - sy / 2.0 - 0.014, middle), False),
         ("base", "box", (0.3, 0.2, 0.02), _STEEL, (0.0, COLUMN_Y_M, bottom + 0.01), False),
         ("cap", "box", (sx + 0.02, sy + 0.02, 0.02), _STEEL, (0.0, COLUMN_Y_M, top), False),
-        ("switch_bracket", "box", (0.13, 0.02, height - 0.3), _STEEL,
-         (0.065, COLUMN_Y_M - sy / 2.0, middle + 0.05), False),
+        ("switch_bracket", "box", (0.06, 0.02, span), _STEEL,
+         (SWITCH_X_M, COLUMN_Y_M - sy / 2.0 + 0.01, (upper + lower) / 2.0), False),
     )  # fmt: skip
 
 

@@ -10,17 +10,21 @@ read from viser's websocket frames as a browser's page would get them, is assert
 carriage, thigh and shank frames at q1, q2, q3, the robot's plots with its fields, a
 Home button that sends `home`, a Start disabled until the status says homed, no
 Calibrate and no Identify folder; re-targeted at a bypass rig the same console draws the
-leg again.
+leg again. In headless Chromium (Debian's `chromium`, skipped where it is not on PATH)
+the robot's page renders, its Start button is disabled until the robot is homed and its
+Home button sends `home`.
 """
 
 from __future__ import annotations
 
 import math
+import shutil
 import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -214,7 +218,9 @@ def test_the_ground_force_is_an_arrow_up_from_the_foot_scaled_by_F_GV(
         arrow = _arrow(robot)
         assert arrow is not None
         start, end = arrow[0].astype(float)
-        np.testing.assert_allclose(start, robot.joint_positions["foot"], atol=1e-6)
+        foot = robot.joint_positions["foot"]
+        np.testing.assert_allclose(start[[0, 2]], foot[[0, 2]], atol=1e-6)
+        assert start[1] < -0.05  # on the camera's side of the shank
         np.testing.assert_allclose(end[:2], start[:2], atol=1e-6)  # vertical
         lengths.append(float(end[2] - start[2]))
     assert lengths == pytest.approx([100.0 * GROUND_FORCE_M_PER_N, 450.0 * GROUND_FORCE_M_PER_N])
@@ -421,6 +427,8 @@ class Bus:
     session: zenoh.Session
     rigs: list[BusRig] = field(default_factory=list)
     publishers: list[threading.Thread] = field(default_factory=list)
+    declared: list[object] = field(default_factory=list)
+    """Kept: a declaration the session no longer references is undeclared."""
 
     def rig(
         self,
@@ -430,10 +438,11 @@ class Bus:
         sample: TelemetrySample | RobotSample,
     ) -> BusRig:
         rig = BusRig(self.session, RigKeys(name), description, status, sample)
-        # the session keeps its declarations until it closes
-        self.session.declare_queryable(rig.keys.description, rig._on_description)
-        self.session.declare_queryable(rig.keys.command, rig._on_command)
-        self.session.liveliness().declare_token(rig.keys.alive)
+        self.declared += [
+            self.session.declare_queryable(rig.keys.description, rig._on_description),
+            self.session.declare_queryable(rig.keys.command, rig._on_command),
+            self.session.liveliness().declare_token(rig.keys.alive),
+        ]
         publisher = threading.Thread(target=rig.publish, daemon=True)
         publisher.start()
         self.rigs.append(rig)
@@ -591,6 +600,7 @@ def test_the_console_draws_and_steers_a_robot_on_the_bus(
     robot = bus.rig("robot", ROBOT, _status(homed="no"), SAMPLE)
     # the robot's scene, with its own geometry, and the robot's plots
     _until(page, "the robot's scene", lambda: "/robot/carriage/thigh/shank" in page.nodes)
+    _until(page, "the robot's liveliness token", lambda: app.rig.server_alive)
     scene = _scene(app)
     assert isinstance(scene, RobotScene)
     assert scene.geometry == OTHER_ROBOT
@@ -658,6 +668,53 @@ def test_the_console_draws_and_steers_a_robot_on_the_bus(
     _until(page, "the Identify folder back", lambda: page.visible("Identify"))
     assert app.rig.window.fields == TelemetrySample.__struct_fields__
     wait_until(lambda: isinstance(app.rig.latest, TelemetrySample), 10.0, "the leg's telemetry")
+
+
+CHROMIUM = shutil.which("chromium")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH")
+def test_the_robots_page_renders_in_a_browser(bus: Bus, tmp_path: Path) -> None:
+    from playwright.sync_api import expect, sync_playwright  # noqa: PLC0415
+
+    robot = bus.rig("robot", ROBOT, _status(homed="no"), _with(ground_force_N=300.0))
+    port = _free_port()
+    app = Console(ConsoleOptions(rig="robot", connect=(bus.endpoint,), port=port))
+    runner = threading.Thread(target=app.run, daemon=True)
+    runner.start()
+    try:
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(
+                executable_path=CHROMIUM, args=["--no-sandbox", "--use-gl=swiftshader"]
+            )
+            try:
+                page = browser.new_page(viewport={"width": 1400, "height": 900})
+                page.goto(f"http://127.0.0.1:{port}")
+                page.get_by_text("Vertical stage [mm]").first.wait_for(timeout=60_000)
+                page.locator("canvas").first.wait_for(timeout=30_000)
+                for group in robot_plot_groups():
+                    assert page.get_by_text(f"{group.title} [{group.unit}]").count() >= 1
+                page.get_by_text(NOT_HOMED).first.wait_for(timeout=30_000)
+                assert page.get_by_text("server not running").count() == 0
+                start = page.get_by_role("button", name="Start", exact=True)
+                home = page.get_by_role("button", name="Home", exact=True)
+                expect(start).to_be_disabled(timeout=30_000)
+                assert page.get_by_role("button", name="Calibrate", exact=True).count() == 0
+                home.click()
+                wait_until(lambda: "home" in robot.commands, 10.0, "the home command")
+                robot.set(status=_status("idle", homed="yes"))
+                expect(start).to_be_enabled(timeout=30_000)
+                page.wait_for_timeout(1000)  # the scene's first frames, for the picture
+                shot = tmp_path / "robot.png"
+                page.screenshot(path=str(shot))
+                assert shot.stat().st_size > 30_000  # a real picture, not a blank page
+            finally:
+                browser.close()
+    finally:
+        app.stop()
+        runner.join(5.0)
+        app.close()
 
 
 def _scene(app: Console) -> LegScene | RobotScene:
