@@ -7,8 +7,9 @@ rig's typed `[can]` config, the calibration file and the device-parameter file a
 re-exported here (they import nothing but the standard library and drivers/params), so
 the server reads a RIG.toml, finds its calibration and loads a lab's own device
 parameters without reaching past this module. The hip test robot's plant
-(drivers/sim/testrobot, numpy only) is re-exported as well: it has no device interfaces
-yet, and the server's offline run of it (server/testrobot) steps it directly.
+(drivers/sim/testrobot, numpy only) is re-exported as well, for the server's offline run
+of it (server/testrobot) that steps it directly; its live loop reaches the simulated
+robot through `open_robot_backend` and the `TestRobotBackend` interface.
 Dataflow position: start-up of the loop process.
 """
 
@@ -18,13 +19,14 @@ from dataclasses import dataclass
 
 from drivers.calibration_file import CalibrationFile, CalibrationFileError, calibration_path
 from drivers.can.config import CanConfig, CanConfigError, load_can_config
-from drivers.interfaces import RigBackend, WearerGait
+from drivers.interfaces import RigBackend, TestRobotBackend, WearerGait
 from drivers.params.device_params_file import DeviceParams, DeviceParamsError, load_device_params
 from drivers.sim.testrobot.model import STANCE, RobotState, TestRobotModel, contact_force_N
 from drivers.sim.testrobot.params import TestRobotParams
 
 __all__ = [
     "DRIVERS",
+    "ROBOT_DRIVERS",
     "STANCE",
     "CalibrationFile",
     "CalibrationFileError",
@@ -32,6 +34,7 @@ __all__ = [
     "CanConfigError",
     "DeviceParams",
     "DeviceParamsError",
+    "RobotSimSettings",
     "RobotState",
     "SimSettings",
     "TestRobotModel",
@@ -41,6 +44,7 @@ __all__ = [
     "load_can_config",
     "load_device_params",
     "open_backend",
+    "open_robot_backend",
 ]
 
 
@@ -84,3 +88,27 @@ def open_backend(
 
         return CanBackend(can, calibration)
     raise ValueError(f"drivers {drivers!r} is not one of {', '.join(DRIVERS)}")
+
+
+@dataclass(frozen=True, slots=True)
+class RobotSimSettings:
+    """What makes one simulated hip test robot; picklable, from `[testrobot]`."""
+
+    seed: int = 1
+    """Of its encoders' power-up edges and its load cell's noise."""
+
+
+ROBOT_DRIVERS = ("sim",)
+"""What `[rig] drivers` may say for the hip test robot (no hardware backend yet)."""
+
+
+def open_robot_backend(drivers: str, settings: RobotSimSettings) -> TestRobotBackend:
+    """The hip test robot's backend a config names, not yet opened."""
+    if drivers == "sim":
+        from drivers.sim.testrobot.backend import SimulatedTestRobot  # noqa: PLC0415
+
+        return SimulatedTestRobot(settings)
+    raise ValueError(
+        f"drivers {drivers!r}: the hip test robot has only {', '.join(map(repr, ROBOT_DRIVERS))} "
+        "(no hardware backend yet)"
+    )
