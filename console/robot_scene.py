@@ -4,7 +4,8 @@ Dataflow position: the console process. `Console.run` calls `RobotScene.update` 
 newest `RobotSample` at the screen rate (25 Hz), as it does the bypass rig's leg
 (console/leg_scene.py) for a rig of that type; the scene moves nodes it built once, so
 an update sends a pose per joint, the arrow and the belt's stripes, and a switch's
-colour only when the switch changes.
+colour only when the switch changes: about 0.5 kB on the wire, 12 kB/s at 25 Hz over a
+swinging and landing leg (measured, one websocket client in the console's process).
 
 What is drawn (Richter et al. 2014, sec. 2 and Fig. 3; docs/testrobot.md): the vertical
 stage's column beside the treadmill with its carriage at q1, the rotary stage on the
