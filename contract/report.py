@@ -1,12 +1,14 @@
 """The human-readable stride report: per-stride lines, a summary with units, phase errors.
 
 Text only, from a `StrideMetrics` alone, so a simulated run and a recorded file read the
-same. Dataflow position: after `contract.metrics`, the last step before stdout.
+same; `robot_report_lines` is the test robot's, from a `RobotMetrics`.
+Dataflow position: after `contract.metrics`, the last step before stdout.
 """
 
 from __future__ import annotations
 
 from contract.metrics import StrideMetrics, TrackingSummary
+from contract.testrobot_metrics import RobotMetrics
 
 
 def _number(value: float | None, digits: int = 1, width: int = 0) -> str:
@@ -87,4 +89,39 @@ def report_lines(metrics: StrideMetrics) -> list[str]:
         for block in metrics.kappa_blocks:
             lines.append(f"  kappa {block.kappa:.2f}, {block.start_t_s:.1f}-{block.end_t_s:.1f} s:")
             lines += ["  " + line for line in summary_lines(block.summary)]
+    return lines
+
+
+def robot_report_lines(metrics: RobotMetrics) -> list[str]:
+    """The test robot's report: per-stride lines, then the whole run's summary."""
+    header = (
+        f"{'stride':>6} {'start_s':>8} {'T_s':>6} {'F_GV,pk_N':>9} {'RMSE_q1_mm':>10} "
+        f"{'RMSE_q2_deg':>11} {'stance':>6} {'bias_mm':>7}"
+    )
+    lines = ["per stride:", header]
+    for row in metrics.per_stride:
+        lines.append(
+            f"{row.index:>6d} {row.start_t_s:>8.2f} {row.duration_s:>6.3f} "
+            f"{_number(row.ground_force_peak_N, 1, 9)} {_number(row.hip_vertical_rmse_mm, 2, 10)} "
+            f"{_number(row.thigh_angle_rmse_deg, 2, 11)} {row.stance_ticks:>6d} "
+            f"{_number(row.vertical_bias_mm, 1, 7)}"
+        )
+    s = metrics.summary
+    items = (
+        ("ticks (stance)", f"{s.ticks} ({s.stance_ticks})", ""),
+        ("complete strides", str(s.strides), ""),
+        ("hip vertical RMSE, q1_d - q1", _number(s.hip_vertical_rmse_mm, 2), "mm"),
+        ("  in stance", _number(s.hip_vertical_rmse_mm_stance, 2), "mm"),
+        ("thigh angle RMSE, q2_d - q2", _number(s.thigh_angle_rmse_deg, 2), "deg"),
+        ("  in stance", _number(s.thigh_angle_rmse_deg_stance, 2), "deg"),
+        ("knee angle q3, min", _number(s.knee_angle_min_deg, 1), "deg"),
+        ("knee angle q3, max", _number(s.knee_angle_max_deg, 1), "deg"),
+        ("ground force peak, settled strides", _number(s.ground_force_peak_N, 1), "N"),
+        ("ground force, max", _number(s.ground_force_max_N, 1), "N"),
+        ("vertical voltage, max |u1|", _number(s.vertical_voltage_max_V, 2), "V"),
+        ("rotary voltage, max |u2|", _number(s.rotary_voltage_max_V, 2), "V"),
+        ("ticks with a non-finite reading", str(s.nonfinite_ticks), ""),
+    )
+    lines += ["", "summary:"]
+    lines += [f"  {label:<40} {value:>11} {unit}".rstrip() for label, value, unit in items]
     return lines

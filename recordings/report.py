@@ -7,7 +7,8 @@ the file's `biartic.session` metadata, as in `biartic simulate`; a file has no g
 truth, so the report has none of the truth's metrics. `write_report` puts
 `metrics.json`, `strides.csv`, `kappa_blocks.csv` and the stride profiles of
 `recordings.stride_plots` into one folder. The text report and the messages are the
-caller's (`biartic report`).
+caller's (`biartic report`). This is the bypass rig's report; the test robot's is
+recordings/robot_report.py.
 Dataflow position: after read_session, the last step of a recording's analysis.
 """
 
@@ -23,6 +24,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
+from contract.messages import TelemetrySample
 from contract.metrics import (
     StrideMetrics,
     StrideRow,
@@ -95,7 +97,7 @@ def analyse(session: Session, warmup_strides: int = WARMUP_STRIDES) -> SessionRe
     result = session.metadata.get(RESULT_METADATA, {})
     notes: list[str] = []
     toe_off_phase, from_file = _toe_off_phase(start.get("toe_off_phase", ""), notes)
-    columns = columns_from_samples(session.samples)
+    columns = columns_from_samples(session.samples_of(TelemetrySample))
     metrics = stride_metrics(
         columns, None, toe_off_phase=toe_off_phase, warmup_strides=warmup_strides
     )
@@ -107,15 +109,15 @@ def analyse(session: Session, warmup_strides: int = WARMUP_STRIDES) -> SessionRe
         started_utc=start.get("started_utc", ""),
         software_version=start.get("software_version", ""),
         server_version=start.get("server_version", ""),
-        user_mass_kg=_float(start.get("user_mass_kg", "")),
-        start_params=_start_params(start.get("start_params", "")),
+        user_mass_kg=parse_float(start.get("user_mass_kg", "")),
+        start_params=parse_start_params(start.get("start_params", "")),
         samples=len(session.samples),
         first_t_s=float(columns.t_s[0]) if len(columns) else None,
         last_t_s=float(columns.t_s[-1]) if len(columns) else None,
         seq_gaps=int(np.count_nonzero(np.diff(seq) != 1)),
-        result_samples=_int(result.get("samples", "")),
-        gaps=_int(result.get("gaps", "")),
-        missing_ticks=_int(result.get("missing_ticks", "")),
+        result_samples=parse_int(result.get("samples", "")),
+        gaps=parse_int(result.get("gaps", "")),
+        missing_ticks=parse_int(result.get("missing_ticks", "")),
         ended=result.get("ended", ""),
         complete=session.complete,
         problem=session.problem,
@@ -141,7 +143,7 @@ def analyse(session: Session, warmup_strides: int = WARMUP_STRIDES) -> SessionRe
 
 
 def _toe_off_phase(text: str, notes: list[str]) -> tuple[float, bool]:
-    value = _float(text)
+    value = parse_float(text)
     if value is not None and 0.0 < value < 1.0:
         return value, True
     why = "has no toe_off_phase" if not text else f"has toe_off_phase {text!r}, not in (0, 1)"
@@ -152,7 +154,8 @@ def _toe_off_phase(text: str, notes: list[str]) -> tuple[float, bool]:
     return DEFAULT_TOE_OFF_PHASE, False
 
 
-def _float(text: str) -> float | None:
+def parse_float(text: str) -> float | None:
+    """A metadata value as a finite float; None for anything else."""
     try:
         value = float(text)
     except ValueError:
@@ -160,14 +163,16 @@ def _float(text: str) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _int(text: str) -> int | None:
+def parse_int(text: str) -> int | None:
+    """A metadata value as a decimal integer; None for anything else."""
     try:
         return int(text, 10)
     except ValueError:
         return None
 
 
-def _start_params(text: str) -> dict[str, float]:
+def parse_start_params(text: str) -> dict[str, float]:
+    """The start parameters' JSON of `biartic.session`; {} if it is not an object."""
     try:
         value = json.loads(text) if text else {}
     except ValueError:
@@ -192,12 +197,12 @@ def write_report(report: SessionReport, out_dir: Path) -> list[Path]:
     document = {"file": report.info, "notes": report.notes, **metrics.telemetry_dict()}
     written = [out_dir / METRICS_FILE, out_dir / STRIDES_FILE, out_dir / KAPPA_BLOCKS_FILE]
     written[0].write_bytes(msgspec.json.format(msgspec.json.encode(document), indent=2) + b"\n")
-    _write_csv(
+    write_csv(
         written[1],
         list(StrideRow.__struct_fields__),
         (msgspec.structs.astuple(row) for row in metrics.per_stride),
     )
-    _write_csv(
+    write_csv(
         written[2],
         ["kappa", "start_t_s", "end_t_s", *TrackingSummary.__struct_fields__],
         (
@@ -212,7 +217,7 @@ def write_report(report: SessionReport, out_dir: Path) -> list[Path]:
     return written
 
 
-def _write_csv(path: Path, header: list[str], rows: Iterable[tuple[object, ...]]) -> None:
+def write_csv(path: Path, header: list[str], rows: Iterable[tuple[object, ...]]) -> None:
     """Undefined values (None, NaN) as empty cells; floats at full precision."""
     with path.open("w", newline="", encoding="utf-8") as file:
         writer = csv.writer(file)

@@ -8,7 +8,9 @@ simulate` reports them) and writes metrics.json, strides.csv, kappa_blocks.csv a
 stride profiles into DIR (default `<FILE stem>_report/` next to FILE). stdout carries
 the text report of `contract.report` and the paths written. A file cut short gets a
 warning and is analysed up to the cut; a missing, foreign or corrupt file exits 2 with
-one line naming the file and the problem.
+one line naming the file and the problem. A test robot's session (its rig type says so)
+gets the robot's report instead (`recordings.robot_report`: tracking of both stages,
+knee, ground force, voltages; `contract.report.robot_report_lines` on stdout).
 Dataflow position: entry point at the end of a recording's life.
 """
 
@@ -21,7 +23,8 @@ from pathlib import Path
 
 from biartic.commands.arguments import Subparsers, whole_number
 from biartic.commands.simulate import Progress
-from contract.report import report_lines
+from contract.report import report_lines, robot_report_lines
+from contract.testrobot import RIG_TYPE as TESTROBOT
 from recordings.report import (
     WARMUP_STRIDES,
     SessionReport,
@@ -29,7 +32,8 @@ from recordings.report import (
     default_out_dir,
     write_report,
 )
-from recordings.session_reader import SessionFileError, read_session
+from recordings.robot_report import RobotSessionReport, analyse_robot, write_robot_report
+from recordings.session_reader import Session, SessionFileError, read_session
 
 PROG = "biartic report"
 PROGRESS_MIN_BYTES = 1_000_000
@@ -91,6 +95,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             f"analysing the {len(session.samples)} samples before the cut",
             file=sys.stderr,
         )
+    out_dir: Path = args.out if args.out is not None else default_out_dir(path)
+    if session.rig_type == TESTROBOT:
+        return _robot_report(session, out_dir)
     report = analyse(session, args.warmup_strides)
     if report.metrics.summary.strides == 0:
         print(
@@ -98,7 +105,6 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             f"({report.info.touchdowns} touchdowns detected)",
             file=sys.stderr,
         )
-    out_dir: Path = args.out if args.out is not None else default_out_dir(path)
     try:
         written = write_report(report, out_dir)
     except OSError as error:
@@ -131,5 +137,42 @@ def header_lines(report: SessionReport) -> list[str]:
         f"  toe-off phase {i.toe_off_phase:.4g} ({source}), {i.warmup_strides} warm-up strides, "
         f"{i.touchdowns} touchdowns"
     )
+    lines += [f"note: {note}" for note in report.notes]
+    return lines
+
+
+def _robot_report(session: Session, out_dir: Path) -> int:
+    report = analyse_robot(session)
+    if report.metrics.summary.strides == 0:
+        print(f"{PROG}: warning: {session.path}: no complete stride to evaluate", file=sys.stderr)
+    try:
+        written = write_robot_report(report, out_dir)
+    except OSError as error:
+        print(f"{PROG}: error: cannot write the report to {out_dir}: {error}", file=sys.stderr)
+        return 1
+    print("\n".join([*robot_header_lines(report), "", *robot_report_lines(report.metrics), ""]))
+    print("wrote:")
+    print("\n".join(f"  {p}" for p in written))
+    return 0
+
+
+def robot_header_lines(report: RobotSessionReport) -> list[str]:
+    """What the robot's file is, and every note of the analysis."""
+    i = report.info
+    span = ""
+    if i.first_t_s is not None and i.last_t_s is not None:
+        span = f", t {i.first_t_s:.3f}-{i.last_t_s:.3f} s"
+    state = "complete" if i.complete else "cut short"
+    params = ", ".join(f"{k} {v:g}" for k, v in sorted(i.start_params.items()))
+    gaps = "" if i.gaps is None else f", {i.gaps} gaps ({i.missing_ticks} ticks missing)"
+    lines = [
+        f"session {i.path}: rig {i.rig} (rig type {i.rig_type}), mode {i.mode or '-'}, "
+        f"started {i.started_utc or '-'}",
+        f"  {i.samples} samples{span}, {state}{gaps}" + (f", ended: {i.ended}" if i.ended else ""),
+        f"  software {i.software_version or '-'}, server {i.server_version or '-'}",
+    ]
+    if params:
+        lines.append(f"  start parameters: {params}")
+    lines.append(f"  force peak over the last {i.settled_strides} strides")
     lines += [f"note: {note}" for note in report.notes]
     return lines
