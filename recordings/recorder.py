@@ -85,6 +85,11 @@ class _Open:
     start_seq: int
     end_seq: int | None = None
     """Set when the session's end event arrived; the ticks up to it are still written."""
+    ended: str = ""
+    """How it ended, as the end event said."""
+    then_start: int | None = None
+    """The next session's start tick, when its start came before this one's last tick
+    (a homing's idle and the start right after it)."""
 
 
 @dataclass(slots=True)
@@ -213,7 +218,9 @@ class Recorder:
         if wanted:
             session.writer.add_samples(wanted)
         if end is not None and samples[-1].seq >= end:
-            self._close("stopped" if self._state == "idle" else self._state)
+            self._close(session.ended)
+            if session.then_start is not None:
+                self._start(session.then_start, "auto")  # the pre-roll has its first ticks
 
     def _on_status(self, status: Status) -> None:
         self._server_version = status.server_version
@@ -240,20 +247,24 @@ class Recorder:
                 self._deferred = None
                 self._error = "a session ended before the rig said its rig type: not recorded"
         session = self._open
-        if session is not None:
+        opens = (
+            event.kind == "state"
+            and event.state in _STARTS
+            and self._controls.armed
+            and not self.options.continuous
+        )
+        if session is not None and session.end_seq is not None and opens:
+            session.then_start = event.seq  # once this session has had its last tick
+        elif session is not None:
             session.writer.add_event(event)
             if event.kind == "param":
                 self._record_params(session.writer, event.seq)
             if event.kind == "state" and event.state in _ENDS and not self.options.continuous:
                 session.end_seq = event.seq
+                session.ended = event.state if event.state != "idle" else "stopped"
                 if self._last_seq >= event.seq:
-                    self._close(event.state if event.state != "idle" else "stopped")
-        elif (
-            event.kind == "state"
-            and event.state in _STARTS
-            and self._controls.armed
-            and not self.options.continuous
-        ):
+                    self._close(session.ended)
+        elif opens:
             self._start(event.seq, "auto")
 
     # the rig type -----------------------------------------------------------------------
