@@ -6,8 +6,10 @@
 Like a console it connects to tcp/127.0.0.1:7447 by default; with `--listen` (and no
 `--connect`) it is the listener itself, for a bench where no server runs. The rig name
 is `replay` unless `--rig` says otherwise, and a name that a live server holds is
-refused. A missing, foreign or corrupt file exits with status 2, a file cut short is
-replayed up to its cut with a warning. Ctrl-C or SIGTERM ends it.
+refused. The samples go out as the file's rig type has them (a test robot's file as
+RobotSample), and its status says that rig type. A missing, foreign or corrupt file
+exits with status 2, a file cut short is replayed up to its cut with a warning. Ctrl-C
+or SIGTERM ends it.
 Dataflow position: entry point of the replay process (recordings/replay.py).
 """
 
@@ -105,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
             endpoints = [f"listen {e}" for e in options.listen]
             endpoints += [f"connect {e}" for e in options.connect]
             _log(
-                f"{args.file.name} (rig {recording.rig!r}, {recording.duration_s:.3f} s, "
+                f"{args.file.name} (rig {recording.rig!r} of type {recording.rig_type!r}, "
+                f"{recording.duration_s:.3f} s, "
                 f"markers: {len(recording.markers)}) as rig {options.rig!r} at "
                 f"{options.speed:g}x on {', '.join(endpoints)}; control on {replay.keys.replay}"
             )
