@@ -3,6 +3,7 @@
     biartic identify FILE.mcap [--out DEVICE.toml]
     biartic identify --experiment NAME|all [--rig NAME] [--connect ENDPOINT]...
                      [--amplitude X] [--record-dir DIR] [--out DEVICE.toml]
+    biartic identify --rig-type testrobot [--seed N] [--json]
 
 Reads the session file, fits the last run of each experiment in it (ankle-steps,
 bowden-steps, cable-spring; identification/ and docs/identification.md) and writes the
@@ -13,6 +14,8 @@ errors); a recording the identification cannot use (no experiment, one cut short
 few steps, a failed or non-physical fit) exits 1 with one line naming the experiment and
 the problem. The live mode runs the experiments on a rig's server first, records them
 (biartic/commands/identify_live.py) and then fits that recording the same way.
+`--rig-type testrobot` runs the hip test robot's experiments of Richter et al. sec. 4 in
+simulation and fits them (biartic/commands/identify_testrobot.py).
 Dataflow position: entry point at the end of an identification session.
 """
 
@@ -25,7 +28,7 @@ from pathlib import Path
 
 import zenoh
 
-from biartic.commands.arguments import Subparsers
+from biartic.commands.arguments import Subparsers, whole_number
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 from identification.errors import IdentificationError
 from identification.identify import identify_session
@@ -34,6 +37,7 @@ from identification.report_text import summary_lines
 from recordings.session_reader import SessionFileError, read_session
 
 PROG = "biartic identify"
+RIG_TYPES = ("bypass", "testrobot")
 DEFAULT_RECORD_DIR = Path("sessions")
 
 
@@ -77,10 +81,37 @@ def register(subparsers: Subparsers) -> None:
         help="the device-parameter file (default: <FILE stem>.device-params.toml next to "
         "FILE); figures and report go beside it",
     )
+    parser.add_argument(
+        "--rig-type",
+        choices=RIG_TYPES,
+        default=RIG_TYPES[0],
+        help="testrobot: run sec. 4 of Richter et al. 2014 on the simulated hip test robot "
+        "(biartic/commands/identify_testrobot.py) instead of fitting the bypass rig",
+    )
+    parser.add_argument(
+        "--seed",
+        type=whole_number,
+        default=1,
+        help="with --rig-type testrobot: the seed of the robot's perturbed parameters and "
+        "of its load cell's noise (default 1)",
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="with --rig-type testrobot: print one JSON object instead of the table",
+    )
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.rig_type == "testrobot":
+        from biartic.commands import identify_testrobot  # noqa: PLC0415 (the simulator)
+
+        return identify_testrobot.run(args)
+    if args.json or args.seed != 1:
+        option = "--json" if args.json else "--seed"
+        print(f"{PROG}: error: {option} is only for --rig-type testrobot", file=sys.stderr)
+        return 2
     if (args.file is None) == (args.experiment is None):
         print(f"{PROG}: error: give either FILE or --experiment NAME|all", file=sys.stderr)
         return 2
