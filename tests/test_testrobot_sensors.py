@@ -7,6 +7,7 @@ are count differences over the tick, and the backend holds the robot with its se
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 
@@ -15,9 +16,9 @@ import pytest
 from contract import testrobot as contract
 from drivers.backends import RobotSimSettings, open_robot_backend
 from drivers.interfaces import LOWER_SWITCH_BIT, ROTARY_HOME_SWITCH_BIT, UPPER_SWITCH_BIT
+from drivers.sim.testrobot import params as robot_params
 from drivers.sim.testrobot.backend import START_STATE, SimulatedTestRobot
 from drivers.sim.testrobot.model import RobotState
-from drivers.sim.testrobot import params as robot_params
 from drivers.sim.testrobot.sensors import RobotSensors, SensorParams
 
 PARAMS = robot_params.TestRobotParams()
@@ -54,7 +55,7 @@ def test_a_reading_is_a_whole_number_of_counts_that_steps_once_per_count(joint: 
         assert count == math.floor(encoder.true_counts(position))
         steps.append(count)
     assert steps[-1] - steps[0] in (39, 40)  # 40 counts' worth of travel
-    assert all(b - a in (0, 1) for a, b in zip(steps, steps[1:], strict=False))
+    assert all(b - a in (0, 1) for a, b in itertools.pairwise(steps))
 
 
 def test_the_counts_start_from_wherever_the_robot_was_powered_up() -> None:
