@@ -33,7 +33,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 
 import msgspec
@@ -57,8 +56,8 @@ from contract.messages import (
 from contract.queries import answer
 from contract.requests import RecordRequest, RequestError, decode_recorder_request
 from contract.rig_types import UnknownRigTypeError, decode_samples, rig_type_name
-from recordings.format import FILE_SUFFIX, ParamSet, TickSample
-from recordings.session_writer import SessionWriter
+from recordings.format import ParamSet, TickSample
+from recordings.session_writer import SessionWriter, new_session_path, why_not_written
 
 PREROLL_TICKS = 2000
 STATUS_PERIOD_S = 0.5
@@ -317,7 +316,7 @@ class Recorder:
         directory = self.options.directory
         try:
             directory.mkdir(parents=True, exist_ok=True)
-            path = _new_path(directory, self.options.rig)
+            path = new_session_path(directory, self.options.rig)
             values = {name: info.value for name, info in params.items()}
             toe_off = design.get("toe_off_phase") if design else None
             writer = SessionWriter(
@@ -334,7 +333,7 @@ class Recorder:
                 rig_type=rig_type,
             )
         except OSError as error:
-            self._error = f"cannot write a session in {directory}: {_why(error)}"
+            self._error = f"cannot write a session in {directory}: {why_not_written(error)}"
             self._failed_this_run = True
             return
         self._error = ""
@@ -362,19 +361,19 @@ class Recorder:
             writer.close(ended, notes)
         except OSError as error:
             writer.abandon()
-            self._error = f"{writer.path}: {_why(error)}; kept up to its last second"
+            self._error = f"{writer.path}: {why_not_written(error)}; kept up to its last second"
 
     def _fail(self, error: OSError) -> None:
         session = self._open
         if session is None:
-            self._error = _why(error)
+            self._error = why_not_written(error)
             return
         self._open = None
         self._failed_this_run = True
         session.writer.abandon()
         self._error = (
-            f"{session.writer.path}: {_why(error)}; the session ends here and the file keeps "
-            "what was written up to its last second (biartic recover)"
+            f"{session.writer.path}: {why_not_written(error)}; the session ends here and the "
+            "file keeps what was written up to its last second (biartic recover)"
         )
 
     def _record_params(self, writer: SessionWriter, seq: int) -> None:
@@ -490,21 +489,5 @@ class Recorder:
             self._status.put(msgspec.json.encode(self.status()))
 
 
-def _new_path(directory: Path, rig: str) -> Path:
-    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
-    path = directory / f"{rig}_{stamp}{FILE_SUFFIX}"
-    n = 2
-    while path.exists():
-        path = directory / f"{rig}_{stamp}_{n}{FILE_SUFFIX}"
-        n += 1
-    return path
-
-
 def _error_reply(query: zenoh.Query, why: str) -> None:
     query.reply_err(msgspec.json.encode(ErrorReply(error=why)))
-
-
-def _why(error: OSError) -> str:
-    if error.errno == 28:
-        return "disk full (no space left on device)"
-    return error.strerror or str(error)

@@ -29,6 +29,7 @@ from contract.rig_types import DEFAULT_RIG_TYPE, rig_type_name, sample_type
 from recordings.format import (
     CHANNELS,
     DESIGN_ATTACHMENT,
+    FILE_SUFFIX,
     FLUSH_PERIOD_S,
     MESSAGE_ENCODING,
     NOTES_METADATA,
@@ -216,3 +217,21 @@ class SessionWriter:
         """After a write failed: close the file as it is (recoverable up to its last chunk)."""
         with contextlib.suppress(OSError):
             self._file.close()
+
+
+def new_session_path(directory: Path, rig: str) -> Path:
+    """`<rig>_<UTC date-time>.mcap` in `directory`, numbered if that name is taken."""
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    path = directory / f"{rig}_{stamp}{FILE_SUFFIX}"
+    n = 2
+    while path.exists():
+        path = directory / f"{rig}_{stamp}_{n}{FILE_SUFFIX}"
+        n += 1
+    return path
+
+
+def why_not_written(error: OSError) -> str:
+    """What an operator is told of a failed write."""
+    if error.errno == 28:
+        return "disk full (no space left on device)"
+    return error.strerror or str(error)
