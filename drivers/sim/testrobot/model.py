@@ -479,14 +479,17 @@ class TestRobotModel:
         d4 = self._stage(x, d3, h, stance, mode, friction_N, force_N, torque_Nm)
         sixth = h / 6.0
         out = [x[i] + sixth * (d1[i] + 2.0 * (d2[i] + d3[i]) + d4[i]) for i in range(6)]
-        if mode == _STICK:
-            out[3] = 0.0
-        elif friction_N != 0.0 and out[3] * friction_N >= 0.0:
-            out[3] = 0.0  # q1' reached zero against friction: the carriage sticks
         if stance:
             out[5] = _knee_rate_in_stance(k, out[1], out[2], out[4])
         elif k.knee_stop and out[2] < 0.0:
             _knee_stop_impact(k, out)
+        # after the knee's impulse, which moves q1' too: a carriage held by its guides, or
+        # one whose q1' reached zero against friction, rests with q1' exactly zero, so that
+        # the next substep's stick test (hold force against f) decides whether it breaks loose
+        if mode == _STICK:
+            out[3] = 0.0
+        elif friction_N != 0.0 and out[3] * friction_N >= 0.0:
+            out[3] = 0.0
         return tuple(out)
 
     def _stage(
