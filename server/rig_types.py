@@ -15,11 +15,13 @@ from collections.abc import Mapping
 from contract.rig_types import UnknownRigTypeError, rig_type_name
 from server.bypass_rig_type import BYPASS_RIG_TYPE
 from server.rig_type import RigType
+from server.testrobot.rig_type import TESTROBOT_RIG_TYPE
 
 RIG_TYPES: Mapping[str, RigType] = {
     t.name: t
     for t in (
         BYPASS_RIG_TYPE,
+        TESTROBOT_RIG_TYPE,
     )
 }  # fmt: skip
 """Every rig type by name: one entry per rig type."""
