@@ -91,7 +91,7 @@ def report_lines(ident: TestRobotIdentification, rows: Sequence[Row]) -> list[st
         "(paper: 1 / (0.1 s + 0.65))"
     )
     lines.append(
-        f"hip inertia of the rigid leg J = {ident.hip_inertia_kg_m2:.4g} kg m^2; "
+        f"hip inertia of the rigid leg J = {ident.hip_inertia_kg_m2:.3f} kg m^2; "
         f"the vertical staircase's weight {ident.weight_from_ramp_N:.1f} N against the free "
         f"fall's {ident.free_fall.moving_mass_kg * ident.known.gravity_m_per_s2:.1f} N"
     )

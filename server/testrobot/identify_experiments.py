@@ -10,8 +10,8 @@ simulated experiment differs from the paper's.
 
 - free fall (sec. 4.2, eq. 20): amplifier off, the leg hanging straight, the carriage
   released from rest, once bare and once with a known weight bolted to it;
-- vertical static gain (sec. 4.2): the straight leg on the stopped belt, u1 ramped up
-  and down; the load cell reads k_1 u_1 plus the weight, less or plus the friction;
+- vertical static gain (sec. 4.2): the straight leg on the stopped belt, u1 a staircase
+  up and down; the load cell reads k_1 u_1 plus the weight, less or plus the friction;
 - rotary static gain (sec. 4.3): the thigh horizontal, the shank vertical on a stand
   with the load cell, u2 ramped; the force times the thigh's lever is k_2 u_2 plus gravity;
 - swept sine (sec. 4.3, eq. 21): the leg hanging, the knee locked (the damper's valves
