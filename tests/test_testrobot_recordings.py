@@ -61,9 +61,11 @@ from server.testrobot.sliding_mode import (
     SlidingModeInputs,
 )
 from server.testrobot.trajectory import TestRobotTrajectory
-from tests.bus_helpers import free_port
+from tests.bus_helpers import Collector, free_port, running_server
 from tests.session_files import write_session
 
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "testrobot.toml"
 PERIOD_S = 0.001
 SPEED_M_S = 1.0
 CLEARANCE_M = 0.01
@@ -433,8 +435,8 @@ def test_a_replay_publishes_robot_samples_without_a_gap_and_a_robot_status(
 # the report ------------------------------------------------------------------------------
 
 
-def _rms(values: list[float]) -> float:
-    return math.sqrt(sum(v * v for v in values) / len(values))
+def _rms(values: list[float]) -> float | None:
+    return math.sqrt(sum(v * v for v in values) / len(values)) if values else None
 
 
 def _expected(samples: list[RobotSample]) -> dict[str, object]:
@@ -467,6 +469,14 @@ def _expected(samples: list[RobotSample]) -> dict[str, object]:
     }
 
 
+def _close_to(expected: dict[str, object]) -> dict[str, object]:
+    """Numbers to within rounding (the report sums in another order), None as None."""
+    return {
+        name: None if value is None else pytest.approx(value, rel=1e-9, abs=1e-12)
+        for name, value in expected.items()
+    }
+
+
 def _report(path: Path, out: Path) -> tuple[int, str, str]:
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
@@ -485,9 +495,7 @@ def test_the_report_of_a_robot_session_has_the_robots_metrics(
     expected = _expected(walked)
     peaks, starts = expected.pop("peaks"), expected.pop("starts")
     summary = document["summary"]
-    assert set(summary) == set(expected)
-    for name, value in expected.items():
-        assert summary[name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
+    assert summary == _close_to(expected)
     assert summary["strides"] == 4
     assert summary["stance_ticks"] > 500  # the foot was on the belt in every stride
     assert summary["ground_force_peak_N"] > 100.0
@@ -617,3 +625,73 @@ def test_the_recorder_writes_a_robots_homing_and_its_walk_as_robot_sessions(
         assert session.samples == walked[start : start + ticks]
     assert [e.state for e in walk.events] == [RigState.STOPPING, RigState.IDLE]
     assert [s.state for s in homed.statuses] == [RigState.HOMING]
+
+
+# a real robot server -----------------------------------------------------------------------
+
+
+def _latest(statuses: Collector) -> Status:
+    return msgspec.convert(statuses.snapshot()[-1], Status)
+
+
+def test_the_recorder_records_a_robot_servers_homing_and_walk_and_the_report_reads_it(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "sessions"
+    statuses, recorded = Collector(), Collector()
+    with running_server("testrobot", "--config", str(EXAMPLE)) as server:
+        keys = server.keys
+        argv = server.process.args
+        assert isinstance(argv, list)
+        endpoint = str(argv[argv.index("--listen") + 1])
+        server.session.declare_subscriber(keys.status, statuses.add_json)
+        server.session.declare_subscriber(keys.recorder_status, recorded.add_json)
+        recorder = Recorder(RecorderOptions(rig="testrobot", directory=out, connect=(endpoint,)))
+        thread = threading.Thread(target=recorder.run, daemon=True)
+        thread.start()
+        try:
+            server.wait_for(lambda: recorded.snapshot() and statuses.snapshot())
+            assert server.command("home")["ok"] is True
+            server.wait_for(lambda: _latest(statuses).drivers.get("homed") == "yes", 60.0)
+            server.wait_for(lambda: _latest(statuses).state == "idle")
+            assert server.command("start")["ok"] is True
+            started = _latest(statuses).seq
+            server.wait_for(lambda: _latest(statuses).seq > started + 4000)  # three wraps
+            assert server.command("stop")["ok"] is True
+            server.wait_for(lambda: _latest(statuses).state == "idle")
+
+            def walk_recorded() -> bool:
+                shown = msgspec.convert(recorded.snapshot()[-1], RecorderStatus)
+                return shown.state == "waiting" and shown.samples > 4000
+
+            server.wait_for(walk_recorded)  # the second session closed
+        finally:
+            recorder.stop()
+            thread.join(WAIT_S)
+            recorder.close()
+    homing, walk = (
+        read_session(path)
+        for path in sorted(out.glob("*.mcap"), key=lambda p: p.stat().st_mtime_ns)
+    )
+    for session in (homing, walk):
+        assert session.complete
+        assert session.rig_type == RIG_TYPE
+        assert {s.rig_type for s in session.statuses} == {RIG_TYPE}
+        seqs = [s.seq for s in session.samples]
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # every tick once
+    assert homing.samples[-1].seq < walk.samples[0].seq
+    assert homing.events[-1].state == RigState.IDLE  # homed: the homing's session ends
+    assert homing.metadata["biartic.result"]["ended"] == "stopped"
+    assert [e.state for e in walk.events if e.kind == "state"][-2:] == [
+        RigState.STOPPING,
+        RigState.IDLE,
+    ]
+    assert len(walk.samples) > 4000
+    code, text, err = _report(walk.path, tmp_path / "report")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "report" / "metrics.json").read_text())["summary"]
+    expected = _expected(walk.samples_of(RobotSample))
+    del expected["peaks"], expected["starts"]
+    assert summary == _close_to(expected)
+    assert summary["strides"] >= 2
+    assert "(rig type testrobot)" in text.splitlines()[0]
