@@ -270,6 +270,24 @@ def test_a_robot_file_cut_short_reads_up_to_its_last_whole_chunk(
     assert session.samples == walked[: len(session.samples)]
 
 
+def test_a_cut_robot_file_recovers_as_a_robot_session(
+    walked: list[RobotSample], tmp_path: Path
+) -> None:
+    path = write_robot_session(tmp_path / "hip.mcap", walked, sync_every=500)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    kept = read_session(cut).samples
+    fixed = tmp_path / "fixed.mcap"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["recover", str(cut), "--out", str(fixed)]) == 0
+    recovered = read_session(fixed)
+    assert recovered.complete
+    assert recovered.rig_type == RIG_TYPE
+    assert recovered.samples == kept
+
+
 def _hand_written(
     path: Path, schema: str, rows: list[bytes], metadata: dict[str, str] | None = None
 ) -> Path:

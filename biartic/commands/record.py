@@ -3,8 +3,9 @@
     biartic record [--rig NAME] [--out DIR] [--connect ENDPOINT]... [--continuous]
                    [--not-armed]
 
-One file per session (from `start` to its stop or E-STOP), or one for the whole run
-with `--continuous`; `sessions/` under the working directory by default. Ctrl-C or
+One file per session (from `start` to its stop or E-STOP; the test robot's homing is a
+session too), of the rig's type (its status says it), or one for the whole run with
+`--continuous`; `sessions/` under the working directory by default. Ctrl-C or
 SIGTERM closes the open file (complete and indexed) and exits.
 Dataflow position: entry point of the recorder process (recordings/recorder.py).
 """
