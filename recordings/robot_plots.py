@@ -31,6 +31,9 @@ STRIDE_PNG = "robot_stride_profiles.png"
 TIME_SERIES_PNG = "robot_time_series.png"
 FIGURE_SIZE_IN = (15.0, 8.0)
 """At FIGURE_DPI: 1500 x 800 pixels."""
+TIME_SERIES_BUCKETS = 2000
+"""A longer time series is drawn as each bucket's min and max: a 10-minute session draws
+as fast as a 4-second one, and a one-tick spike stays visible."""
 _M_TO_MM = 1000.0
 PANELS = (
     (
@@ -127,21 +130,37 @@ def stride_figure(profiles: dict[str, StrideProfile], metrics: RobotMetrics, tit
     return figure
 
 
+def envelope(
+    t_s: FloatArray, values: FloatArray, buckets: int = TIME_SERIES_BUCKETS
+) -> tuple[FloatArray, FloatArray]:
+    """The line to draw: every tick, or beyond 2 x `buckets` ticks each bucket's min and max
+    at its first tick's time (a non-finite reading leaves its bucket out, a gap)."""
+    if len(values) <= 2 * buckets:
+        return t_s, values
+    starts = np.linspace(0, len(values), buckets, endpoint=False).astype(np.int64)
+    low = np.minimum.reduceat(values, starts)
+    high = np.maximum.reduceat(values, starts)
+    return np.repeat(t_s[starts], 2), np.column_stack([low, high]).ravel()
+
+
 def time_series_figure(t_s: FloatArray, signals: dict[str, FloatArray], title: str) -> Figure:
     """Panels (a)-(e) over the session's tick time; the sixth shows both tracking errors."""
     figure, axes = _figure(title)
     for panel, (name, ylabel, series) in zip(axes, PANELS, strict=False):
         for key, colour, style, text in series:
-            panel.plot(t_s, signals[key], color=colour, linestyle=style, linewidth=1.0, label=text)
+            panel.plot(
+                *envelope(t_s, signals[key]), color=colour, linestyle=style, linewidth=1.0,
+                label=text,
+            )  # fmt: skip
         _finish(panel, name, ylabel, "t (s)")
     errors = axes[5]
     errors.plot(
-        t_s, signals["carriage_ref_mm"] - signals["carriage_mm"], color="C0", linewidth=1.0,
-        label="$e_1 = q_{1,d} - q_1$ (mm)",
+        *envelope(t_s, signals["carriage_ref_mm"] - signals["carriage_mm"]), color="C0",
+        linewidth=1.0, label="$e_1 = q_{1,d} - q_1$ (mm)",
     )  # fmt: skip
     errors.plot(
-        t_s, signals["thigh_ref_deg"] - signals["thigh_deg"], color="C2", linewidth=1.0,
-        label="$e_2 = q_{2,d} - q_2$ (deg)",
+        *envelope(t_s, signals["thigh_ref_deg"] - signals["thigh_deg"]), color="C2",
+        linewidth=1.0, label="$e_2 = q_{2,d} - q_2$ (deg)",
     )  # fmt: skip
     _finish(errors, "(f) tracking errors", "mm / deg", "t (s)")
     return figure

@@ -51,7 +51,7 @@ from recordings.format import SESSION_METADATA, ParamSet
 from recordings.recorder import Recorder, RecorderOptions
 from recordings.replay import Replay, ReplayOptions
 from recordings.replay_recording import Recording
-from recordings.robot_plots import FIGURE_SIZE_IN, STRIDE_PNG, TIME_SERIES_PNG
+from recordings.robot_plots import FIGURE_SIZE_IN, STRIDE_PNG, TIME_SERIES_PNG, envelope
 from recordings.session_reader import SessionFileError, read_session
 from recordings.session_writer import SessionWriter
 from recordings.stride_plots import FIGURE_DPI
@@ -547,6 +547,21 @@ def test_a_robot_session_without_a_stride_reports_with_a_warning(
     assert any("no complete stride" in note for note in document["notes"])
     assert (tmp_path / "report" / TIME_SERIES_PNG).exists()
     assert not (tmp_path / "report" / STRIDE_PNG).exists()
+
+
+def test_a_long_time_series_is_drawn_as_its_envelope_keeping_every_spike() -> None:
+    rng = np.random.default_rng(7)
+    t_s = np.arange(100_000, dtype=np.float64) * np.float64(PERIOD_S)
+    values = rng.normal(size=len(t_s))
+    values[54_321] = 40.0  # one tick's spike
+    drawn_t_s, drawn = envelope(t_s, values, buckets=500)
+    assert len(drawn) == len(drawn_t_s) == 1000
+    assert drawn.max() == 40.0
+    assert drawn.min() == values.min()
+    assert np.all(np.diff(drawn_t_s) >= 0.0)
+    short_t_s, short = envelope(t_s[:1000], values[:1000], buckets=500)
+    assert np.array_equal(short, values[:1000])
+    assert np.array_equal(short_t_s, t_s[:1000])
 
 
 # the recorder ----------------------------------------------------------------------------
