@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contract.messages import TelemetrySample
 from drivers.params.ankle_prosthesis import AnkleProsthesisParams
 from drivers.params.bowden_actuator import BowdenActuatorParams
 from identification.device_file import DATA_SHEET, FITTED, Entry, Table
@@ -63,7 +64,12 @@ def identify_session(
     """Fit every experiment of the session; the data sheets default to the nominal ones."""
     ankle = AnkleProsthesisParams() if ankle is None else ankle
     bowden = BowdenActuatorParams() if bowden is None else bowden
-    columns = Columns(session.samples)
+    if session.rig_type != "bypass":
+        raise IdentificationError(
+            f"{session.path}: a session of rig type {session.rig_type!r}; these experiments "
+            "are the bypass rig's (the test robot's: biartic identify --rig-type testrobot)"
+        )
+    columns = Columns(session.samples_of(TelemetrySample))
     period_s = columns.period_s()
     found = find_experiments(session.events, period_s)
     if not found:

@@ -461,8 +461,9 @@ class ControlServer:
         answer(query, self._answer_design, _error_reply, "biartic server")
 
     def _answer_design(self, query: zenoh.Query) -> None:
-        if self.design is None:  # not served before the loop reported it, nor by a rig without
-            raise LoopProcessError(f"the {self.rig_type.name} rig reported no controller design")
+        if self.design is None:  # before the loop reported it, or a rig type without one
+            _error_reply(query, f"the {self.rig_type.name} rig has no controller design to show")
+            return
         query.reply(self.keys.design, msgspec.json.encode(self.design))
 
     def _on_description_query(self, query: zenoh.Query) -> None:

@@ -47,6 +47,8 @@ from contract.schemas import json_schema
 from contract.states import EventKind, RigState
 from contract.testrobot import RIG_TYPE, RobotSample
 from drivers import backends
+from identification.errors import IdentificationError
+from identification.identify import identify_session
 from recordings.format import SESSION_METADATA, ParamSet
 from recordings.recorder import Recorder, RecorderOptions
 from recordings.replay import Replay, ReplayOptions
@@ -207,6 +209,14 @@ def test_a_robot_session_reads_back_as_robot_samples(
     assert session.metadata[SESSION_METADATA]["rig_type"] == RIG_TYPE
     with pytest.raises(ValueError, match=r"rig type 'testrobot'.*not TelemetrySample"):
         session.samples_of(TelemetrySample)
+
+
+def test_the_bypass_rigs_identification_refuses_a_robot_session(
+    walked: list[RobotSample], tmp_path: Path
+) -> None:
+    session = read_session(write_robot_session(tmp_path / "hip.mcap", walked))
+    with pytest.raises(IdentificationError, match=r"rig type 'testrobot'.*--rig-type testrobot"):
+        identify_session(session)
 
 
 def test_the_telemetry_channel_carries_the_robot_samples_schema(

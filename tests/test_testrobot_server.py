@@ -57,6 +57,9 @@ def test_the_robot_homes_walks_and_stops_behind_the_generic_server() -> None:
             "Vertical stage",
             "Thigh angle",
         ]
+        ok, design = client.get(keys.design)  # a clean refusal, not an internal error
+        assert not ok
+        assert design == {"error": "the testrobot rig has no controller design to show"}
         client.wait_for(statuses.snapshot)
         status = _latest(statuses)
         assert status.rig_type == "testrobot"
