@@ -23,6 +23,8 @@ from drivers.interfaces import RigBackend, TestRobotBackend, WearerGait
 from drivers.params.device_params_file import DeviceParams, DeviceParamsError, load_device_params
 from drivers.sim.testrobot.model import STANCE, RobotState, TestRobotModel, contact_force_N
 from drivers.sim.testrobot.params import TestRobotParams
+from drivers.sim.testrobot.prosthesis import ProsthesisOnRobotParams
+from drivers.sim.testrobot.prosthesis_rig import ProsthesisRobotRig
 
 __all__ = [
     "DRIVERS",
@@ -34,6 +36,8 @@ __all__ = [
     "CanConfigError",
     "DeviceParams",
     "DeviceParamsError",
+    "ProsthesisOnRobotParams",
+    "ProsthesisRobotRig",
     "RobotSimSettings",
     "RobotState",
     "SimSettings",
