@@ -81,6 +81,13 @@ def register(subparsers: Subparsers) -> None:
         help="the bypass rig (default) or the hip test robot of Richter et al. 2014",
     )
     add(
+        "--prosthesis",
+        choices=simulate_testrobot.PROSTHESES,
+        default=simulate_testrobot.PROSTHESES[0],
+        help="test robot: its own passive leg (default) or the biarticular prosthesis of "
+        "Zeiss et al. 2020 under the bypass rig's controllers (then --kappa applies)",
+    )
+    add(
         "--force-peak",
         type=finite_float,
         default=None,
@@ -190,8 +197,12 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if args.rig_type == "testrobot":
         return simulate_testrobot.run(args, parser)
-    if args.force_peak is not None:
-        parser.error("argument --force-peak: only with --rig-type testrobot")
+    robot_only = {
+        "--force-peak": args.force_peak is not None,
+        "--prosthesis": args.prosthesis != parser.get_default("prosthesis"),
+    }
+    for option in (option for option, given in robot_only.items() if given):
+        parser.error(f"argument {option}: only with --rig-type testrobot")
     config = config_from_args(args, parser)
     record: Path | None = args.record
     if record is not None:  # before the run, which may take minutes
