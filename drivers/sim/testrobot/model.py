@@ -486,9 +486,7 @@ class TestRobotModel:
         # after the knee's impulse, which moves q1' too: a carriage held by its guides, or
         # one whose q1' reached zero against friction, rests with q1' exactly zero, so that
         # the next substep's stick test (hold force against f) decides whether it breaks loose
-        if mode == _STICK:
-            out[3] = 0.0
-        elif friction_N != 0.0 and out[3] * friction_N >= 0.0:
+        if mode == _STICK or (friction_N != 0.0 and out[3] * friction_N >= 0.0):
             out[3] = 0.0
         return tuple(out)
 
