@@ -54,6 +54,7 @@ from server.params import (
     describe,
 )
 from server.rig_loop import RigSpec
+from server.rig_type import applied_names
 from server.rig_types import rig_type
 from server.telemetry_pump import TelemetryPump
 from server.telemetry_ring import (
@@ -121,7 +122,7 @@ class ControlServer:
         """What kind of rig this is (server/rig_types.py): its loop, telemetry, parameters."""
         self.params = self.spec.params
         self.param_table = self.spec.param_table
-        narrower = self.param_table.narrowing_problems(self.rig_type.param_table)
+        narrower = self.param_table.narrowing_problems(self.rig_type.table(self.spec.rig_settings))
         if narrower:
             raise ParamUpdateError(narrower)
         check_params(self.params, self.param_table)
@@ -158,7 +159,7 @@ class ControlServer:
         self.stats = LoopStats(self.spec.period_s, self.spec.limits.overrun_threshold_s)
         self._ring = TelemetryRing(
             layout=RowLayout.of(self.rig_type.sample_type),
-            applied_names=self.rig_type.applied_names,
+            applied_names=applied_names(self.param_table),
         )
         self._process: multiprocessing.process.BaseProcess | None = None
         self._inbox: Connection | None = None

@@ -18,7 +18,6 @@ from server.loop_body import ReadyReport
 from server.params import PARAM_TABLE, ControlParams
 from server.rig_loop import COMMANDS, RigLoop, RigSpec, prepare_change
 from server.rig_type import RigType
-from server.telemetry_ring import APPLIED_PARAMS
 
 
 def _describe(spec: RigSpec, report: ReadyReport | None) -> RigDescription:
@@ -42,7 +41,6 @@ BYPASS_RIG_TYPE = RigType(
     name=RIG_TYPE,
     param_table=PARAM_TABLE,
     default_params=ControlParams,
-    applied_names=APPLIED_PARAMS,
     make_loop=RigLoop,
     prepare_change=prepare_change,
     describe=_describe,

@@ -30,6 +30,7 @@ from server.clock import deadline_ticks
 from server.loop_body import LoopBody
 from server.realtime import DeadlineClock, RealtimeSetup, configure_realtime
 from server.rig_loop import RigSpec
+from server.rig_type import applied_names
 from server.rig_types import rig_type
 from server.telemetry_ring import (
     DEADMAN_REQUESTS,
@@ -63,7 +64,9 @@ def run_loop_process(
     sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)
     kind = rig_type(spec.rig_type)
     ring = TelemetryRing(
-        name=ring_name, layout=RowLayout.of(kind.sample_type), applied_names=kind.applied_names
+        name=ring_name,
+        layout=RowLayout.of(kind.sample_type),
+        applied_names=applied_names(spec.param_table),
     )
     notify_fd = notify.fileno()  # raw bytes on the pipe: a full pipe must never block a tick
     os.set_blocking(notify_fd, False)

@@ -62,10 +62,11 @@ def load_rig_config(path: Path) -> RigSpec:
     document = _read_document(path)
     name, kind, drivers = _rig_section(path, dict(document.get("rig", {})))
     settings = _rig_type_section(path, kind, document)
+    table = kind.table(settings)
     params = kind.default_params()
     if document.get("params"):
         try:
-            params = apply_update(params, dict(document["params"]), kind.param_table)
+            params = apply_update(params, dict(document["params"]), table)
         except ParamUpdateError as error:
             field, problem = next(iter(error.problems.items()))
             raise RigConfigError(path, f"params.{field}", problem) from None
@@ -77,7 +78,7 @@ def load_rig_config(path: Path) -> RigSpec:
         rig=name,
         rig_type=kind.name,
         rig_settings=settings,
-        param_table=kind.param_table,
+        param_table=table,
         drivers=drivers,
         can=can,
         params=params,

@@ -35,8 +35,6 @@ class RigType:
     """The operator parameters its controllers accept; a rig's own table may only narrow it."""
     default_params: Callable[[], Any]
     """The parameter set of the table's defaults (the rig type's own frozen dataclass)."""
-    applied_names: tuple[str, ...]
-    """The parameters whose applied (slewed) value the status shows, at most eight."""
     make_loop: Callable[[RigSpec, Callable[[Event], None]], LoopBody]
     """Builds the body in the loop process and brings its backend up."""
     prepare_change: Callable[[Any, Any, str], Any]
@@ -50,6 +48,9 @@ class RigType:
     settings_from_toml: Callable[[Mapping[str, Any]], Any] | None = None
     """Decodes the rig type's own section of RIG.toml (`[<name>]`), naming a bad field;
     None: the rig type has no section."""
+    param_table_for: Callable[[Any], ParamTable] | None = None
+    """The table for the rig type's settings where they change it (the test robot with a
+    prosthesis has its parameters too); None: always `param_table`."""
     check_spec: Callable[[RigSpec], None] = lambda spec: None
     """Raises ValueError naming what in the spec this rig type cannot run, before the loop
     process starts (a bad device parameters file, a backend it has not)."""
@@ -57,3 +58,14 @@ class RigType:
     @property
     def sample_type(self) -> type[Any]:
         return sample_type(self.name)
+
+    def table(self, settings: Any) -> ParamTable:
+        """The parameter table of a rig of this type with these settings (its section of
+        RIG.toml, decoded)."""
+        return self.param_table if self.param_table_for is None else self.param_table_for(settings)
+
+
+def applied_names(table: ParamTable) -> tuple[str, ...]:
+    """The parameters whose applied value the loop shares with the server (at most eight
+    slots of the telemetry ring): every one of the rig's table, in its order."""
+    return tuple(spec.name for spec in table.specs)

@@ -39,7 +39,6 @@ TESTROBOT_RIG_TYPE = RigType(
     name=RIG_TYPE,
     param_table=ROBOT_PARAM_TABLE,
     default_params=RobotParams,
-    applied_names=tuple(spec.name for spec in ROBOT_PARAM_TABLE.specs),
     make_loop=RobotLoop,
     prepare_change=prepare_robot_change,
     describe=_describe,
