@@ -71,3 +71,14 @@ class FaultCode(StrEnum):
     BUS_ERROR = "bus_error"
     """The CAN bus: error passive, bus-off, a full transmit queue, or too many malformed
     or unexpected frames."""
+
+
+TESTROBOT_FAULT_CODES = frozenset(
+    {
+        FaultCode.LIMIT_SWITCH,
+        FaultCode.TRACKING_ERROR,
+        FaultCode.GROUND_FORCE_LIMIT,
+        FaultCode.HOMING_FAILED,
+    }
+)
+"""The test robot's own fault codes; no other rig type latches them."""

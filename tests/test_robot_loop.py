@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from contract.messages import Event
-from contract.states import EventKind, FaultCode, RigState
+from contract.states import TESTROBOT_FAULT_CODES, EventKind, FaultCode, RigState
 from contract.testrobot import RobotGeometry, RobotSample
 from drivers.sim.testrobot.backend import SimulatedTestRobot
 from server.clock import SimulatedClock, Tick
@@ -155,16 +155,22 @@ def test_estop_from_every_state_writes_zero_on_the_next_tick(homed: Rig) -> None
     assert rig.homed()
 
 
-@pytest.mark.parametrize(
-    ("drill", "code"),
-    [
-        ("nan_load_cell", FaultCode.NON_FINITE_SENSOR),
-        ("stale_readings", FaultCode.STALE_SENSOR),
-        ("stuck_upper_switch", FaultCode.LIMIT_SWITCH),
-        ("vertical_encoder_slip", FaultCode.TRACKING_ERROR),
-        ("load_cell_overload", FaultCode.GROUND_FORCE_LIMIT),
-    ],
-)
+CHECKS = [
+    ("nan_load_cell", FaultCode.NON_FINITE_SENSOR),
+    ("stale_readings", FaultCode.STALE_SENSOR),
+    ("stuck_upper_switch", FaultCode.LIMIT_SWITCH),
+    ("vertical_encoder_slip", FaultCode.TRACKING_ERROR),
+    ("load_cell_overload", FaultCode.GROUND_FORCE_LIMIT),
+]
+"""A drill for each of the robot's checks while it walks (homing's own: above)."""
+
+
+def test_every_fault_code_of_the_robot_has_a_way_to_be_caused() -> None:
+    caused = {code for _, code in CHECKS} | {FaultCode.HOMING_FAILED}
+    assert caused >= TESTROBOT_FAULT_CODES
+
+
+@pytest.mark.parametrize(("drill", "code"), CHECKS)
 def test_each_check_latches_its_fault_and_that_tick_writes_zero(
     homed: Rig, drill: str, code: FaultCode
 ) -> None:
@@ -307,8 +313,6 @@ def test_settings_decode_from_toml_and_name_a_bad_field() -> None:
         TestRobotSettings.from_toml({"stale_after_s": -1.0})
     with pytest.raises(TestRobotSettingsError, match="seed: must be an integer"):
         TestRobotSettings.from_toml({"seed": 1.5})
-    with pytest.raises(TestRobotSettingsError, match="runs offline only") as refused:
-        TestRobotSettings.from_toml({"prosthesis": "biarticular"})
-    assert "--prosthesis biarticular" in str(refused.value)
+    assert TestRobotSettings.from_toml({"prosthesis": "biarticular"}).prosthesis == "biarticular"
     with pytest.raises(TestRobotSettingsError, match="'peg' is not one of none, biarticular"):
         TestRobotSettings.from_toml({"prosthesis": "peg"})

@@ -20,7 +20,7 @@ from typing import Self
 import pytest
 
 from contract.messages import Event, TelemetrySample
-from contract.states import FaultCode, RigState
+from contract.states import TESTROBOT_FAULT_CODES, FaultCode, RigState
 from drivers.backends import SimSettings
 from drivers.interfaces import (
     AnkleProsthesisParams,
@@ -267,11 +267,15 @@ FAULTS: dict[FaultCode, Callable[[Walk], None]] = {
 }
 
 
-def test_every_fault_code_has_a_way_to_be_caused() -> None:
-    assert set(FAULTS) == set(FaultCode)
+BYPASS_FAULT_CODES = [code for code in FaultCode if code not in TESTROBOT_FAULT_CODES]
+"""The bypass rig's codes; the test robot's own are caused in tests/test_robot_loop.py."""
 
 
-@pytest.mark.parametrize("code", list(FaultCode), ids=[c.value for c in FaultCode])
+def test_every_fault_code_of_the_bypass_rig_has_a_way_to_be_caused() -> None:
+    assert set(FAULTS) == set(BYPASS_FAULT_CODES)
+
+
+@pytest.mark.parametrize("code", BYPASS_FAULT_CODES, ids=[c.value for c in BYPASS_FAULT_CODES])
 def test_no_nonzero_current_is_written_in_or_after_the_tick_that_finds_a_fault(
     code: FaultCode,
 ) -> None:
