@@ -65,6 +65,37 @@ class RobotSample(msgspec.Struct, frozen=True, kw_only=True):
     ROTARY_LIMIT_SWITCH."""
     tick_monotonic_ns: int = 0
     """CLOCK_MONOTONIC at the tick's wake-up (0 in offline simulation)."""
+    # the biarticular prosthesis the robot carries (`[testrobot] prosthesis`); all zero
+    # without one. Names and signs as contract.messages.TelemetrySample's.
+    touchdown: bool = False
+    """The prosthesis's phase estimator detected a touchdown this tick (eq. 23 of Zeiss
+    et al. 2020)."""
+    prosthesis_gait_phase: float = 0.0
+    """The prosthesis's own gait phase, from its shank gyroscope (eq. 23), in [0, 1)."""
+    kappa: float = 0.0
+    """kappa as applied (slewed), eq. (25)-(26)."""
+    ankle_angle_rad: float = 0.0
+    """alpha, dorsiflexion positive."""
+    ankle_torque_ref_Nm: float = 0.0
+    """M_ref of eq. (24)."""
+    ankle_torque_Nm: float = 0.0
+    """M_P + r_ankle F_B, eq. (27)."""
+    prosthesis_torque_des_Nm: float = 0.0
+    """M_P,des = (1 - kappa) M_ref, eq. (25)."""
+    prosthesis_torque_Nm: float = 0.0
+    """M_P from the SEA spring's deflection."""
+    bowden_force_des_N: float = 0.0
+    """F_B,des = kappa M_ref / r_ankle, eq. (26)."""
+    bowden_force_N: float = 0.0
+    """F_B from the cable's load cell."""
+    knee_torque_Nm: float = 0.0
+    """r_knee F_B, the cable's flexing torque on the robot's knee, eq. (28)."""
+    shank_angular_velocity_rad_s: float = 0.0
+    """The prosthesis's shank gyroscope (q2' + q3' on the robot)."""
+    prosthesis_current_A: float = 0.0
+    """The current written to the ankle SEA's drive this tick (after the safety gate)."""
+    bowden_current_A: float = 0.0
+    """The current written to the Bowden drive this tick (after the safety gate)."""
 
 
 class RobotGeometry(msgspec.Struct, frozen=True, kw_only=True):
@@ -82,6 +113,9 @@ class RobotGeometry(msgspec.Struct, frozen=True, kw_only=True):
     """The vertical stage's travel, q1 between its limit switches (12 in, sec. 2.2)."""
     foot_length_m: float = 0.26
     """The foot drawn at the end of the shank (a point foot touches the belt)."""
+    ankle_height_m: float = 0.0
+    """The ankle axis above the sole, about which the drawn foot turns by
+    `RobotSample.ankle_angle_rad`; 0: the passive leg's rigid foot."""
 
 
 _DEG_PER_RAD = 180.0 / math.pi
@@ -128,5 +162,39 @@ def robot_plot_groups() -> list[PlotGroup]:
                 s("u1", "vertical_voltage_V", "#1f77b4"),
                 s("u2", "rotary_voltage_V", "#2ca02c"),
             ],
+        ),
+    ]
+
+
+def prosthesis_plot_groups(ankle_lever_arm_m: float) -> list[PlotGroup]:
+    """The plots of the prosthesis the robot carries, after the robot's: the ankle torque
+    and its shares (eq. 25-27), the Bowden force and the cable's knee torque (eq. 28)."""
+
+    def s(label: str, field: str, colour: str, scale: float = 1.0) -> PlotSeries:
+        return PlotSeries(label=label, field=field, scale=scale, colour=colour)
+
+    return [
+        PlotGroup(
+            title="Ankle torque",
+            unit="Nm",
+            series=[
+                s("M_ref", "ankle_torque_ref_Nm", "#222222"),
+                s("M_ankle", "ankle_torque_Nm", "#1f77b4"),
+                s("M_P", "prosthesis_torque_Nm", "#2ca02c"),
+                s("M_B", "bowden_force_N", "#d62728", ankle_lever_arm_m),
+            ],
+        ),
+        PlotGroup(
+            title="Bowden force",
+            unit="N",
+            series=[
+                s("F_B,des", "bowden_force_des_N", "#999999"),
+                s("F_B", "bowden_force_N", "#d62728"),
+            ],
+        ),
+        PlotGroup(
+            title="Knee torque (cable)",
+            unit="Nm",
+            series=[s("M_knee", "knee_torque_Nm", "#9467bd")],
         ),
     ]
