@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from drivers.calibration_file import CalibrationFile, CalibrationFileError, calibration_path
 from drivers.can.config import CanConfig, CanConfigError, load_can_config
-from drivers.interfaces import RigBackend, TestRobotBackend, WearerGait
+from drivers.interfaces import ProsthesisRobotBackend, RigBackend, TestRobotBackend, WearerGait
 from drivers.params.device_params_file import DeviceParams, DeviceParamsError, load_device_params
 from drivers.sim.testrobot.model import STANCE, RobotState, TestRobotModel, contact_force_N
 from drivers.sim.testrobot.params import TestRobotParams
@@ -48,6 +48,7 @@ __all__ = [
     "load_can_config",
     "load_device_params",
     "open_backend",
+    "open_prosthesis_robot_backend",
     "open_robot_backend",
 ]
 
@@ -99,7 +100,12 @@ class RobotSimSettings:
     """What makes one simulated hip test robot; picklable, from `[testrobot]`."""
 
     seed: int = 1
-    """Of its encoders' power-up edges and its load cell's noise."""
+    """Of its encoders' power-up edges and its load cell's noise (and, with the
+    prosthesis, of its devices' noise and its gyroscope's bias)."""
+    prosthesis: bool = False
+    """The robot carries the biarticular prosthesis (`[testrobot] prosthesis`)."""
+    period_s: float = 0.001
+    """The loop's period: the prosthesis's simulated drives filter at it."""
 
 
 ROBOT_DRIVERS = ("sim",)
@@ -107,12 +113,32 @@ ROBOT_DRIVERS = ("sim",)
 
 
 def open_robot_backend(drivers: str, settings: RobotSimSettings) -> TestRobotBackend:
-    """The hip test robot's backend a config names, not yet opened."""
+    """The hip test robot's backend a config names, not yet opened (with the
+    prosthesis when `settings` say so: `open_prosthesis_robot_backend`)."""
+    if settings.prosthesis:
+        return open_prosthesis_robot_backend(drivers, settings)
     if drivers == "sim":
         from drivers.sim.testrobot.backend import SimulatedTestRobot  # noqa: PLC0415
 
         return SimulatedTestRobot(settings)
-    raise ValueError(
+    raise _no_robot_backend(drivers)
+
+
+def open_prosthesis_robot_backend(
+    drivers: str, settings: RobotSimSettings
+) -> ProsthesisRobotBackend:
+    """The hip test robot carrying the biarticular prosthesis, not yet opened."""
+    if drivers == "sim":
+        from drivers.sim.testrobot.prosthesis_backend import (  # noqa: PLC0415
+            SimulatedRobotWithProsthesis,
+        )
+
+        return SimulatedRobotWithProsthesis(settings)
+    raise _no_robot_backend(drivers)
+
+
+def _no_robot_backend(drivers: str) -> ValueError:
+    return ValueError(
         f"drivers {drivers!r}: the hip test robot has only {', '.join(map(repr, ROBOT_DRIVERS))} "
         "(no hardware backend yet)"
     )

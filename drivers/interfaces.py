@@ -39,6 +39,8 @@ __all__ = [
     "LegSegments",
     "MotorDrive",
     "MotorDriveState",
+    "ProsthesisFoot",
+    "ProsthesisRobotBackend",
     "RigBackend",
     "RigCalibration",
     "RigDevices",
@@ -575,3 +577,43 @@ class TestRobotBackend(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+# --- the biarticular prosthesis on the hip test robot (docs/testrobot.md) -----------------
+
+
+@dataclass(frozen=True, slots=True)
+class ProsthesisFoot:
+    """The prosthesis below the robot's knee, in the foot's frame at alpha = 0: what the
+    robot's references over a foot and a console's drawing need."""
+
+    ankle_from_knee_m: float
+    """Knee axis to ankle axis."""
+    ankle_height_m: float
+    """Ankle axis above the sole."""
+    heel_back_m: float
+    """The heel's contact point behind the ankle axis."""
+    toe_forward_m: float
+    """The toe's contact point ahead of the ankle axis."""
+
+
+class ProsthesisRobotBackend(TestRobotBackend, Protocol):
+    """The hip test robot carrying the biarticular prosthesis: the robot's boundary, and
+    the prosthesis's devices as a `RigBackend` offers them (the same roles, so the bypass
+    rig's control stack reads them unchanged). Per tick: `read` the robot and the
+    `devices` once, `command_voltages` and both drives' `command_current` once, then
+    `advance`; close leaves both amplifiers and both drives at zero."""
+
+    @property
+    def devices(self) -> RigDevices: ...
+
+    @property
+    def ankle(self) -> AnkleProsthesisParams:
+        """The ankle SEA's nominal parameters."""
+        ...
+
+    @property
+    def bowden(self) -> BowdenActuatorParams: ...
+
+    @property
+    def foot(self) -> ProsthesisFoot: ...
