@@ -18,6 +18,12 @@ one write. A check that faults writes zero in that same tick, and so does a tick
 raises. After the write the backend's time advances to the next deadline (a simulator's
 plant runs; hardware's time passes by itself), so the loop process's wall clock drives
 simulated time 1:1.
+With the biarticular prosthesis (`[testrobot] prosthesis = "biarticular"`) the leg ends
+in its foot (the references: prosthesis_body.py's `FootedReferences`) and the tick also
+runs the prosthesis's part (server/testrobot/prosthesis_body.py): its devices are read
+with the robot's, the safety gate checks their frame with the robot's checks, the
+control stack computes both currents beside eq. (23), and the two voltages and the two
+currents are written once, after every check; a fault of either latches the whole rig.
 Dataflow position: the body of the real-time loop, for `[rig] type = "testrobot"`.
 """
 
@@ -34,11 +40,12 @@ from drivers.backends import RobotSimSettings, open_robot_backend
 from drivers.interfaces import BusCounts, RobotReadings, TestRobotBackend
 from server.clock import Tick
 from server.loop_body import CommandResult, ReadyReport
-from server.params import params_as_dict
+from server.params import check_params, params_as_dict
 from server.testrobot.homing import UNHOMED, Homing, HomingStatus, RobotZero
+from server.testrobot.prosthesis_body import ProsthesisBody, landed
 from server.testrobot.references import RobotReferences
 from server.testrobot.robot_checks import DRIVING, WALKING, check_reading
-from server.testrobot.robot_params import ROBOT_PARAM_TABLE, RobotParamChange, RobotParams
+from server.testrobot.robot_params import RobotParamChange, RobotParams, robot_param_table
 from server.testrobot.settings import TestRobotSettings
 from server.testrobot.sliding_mode import (
     SlidingModeController,
@@ -76,24 +83,24 @@ class RobotLoop:
         self.settings = settings
         self._emit = emit
         self.period_s: float = spec.period_s
-        if backend is None:
-            backend = open_robot_backend(spec.drivers, RobotSimSettings(seed=settings.seed))
-            backend.open()
-        self.backend = backend
+        self.table = table = robot_param_table(settings)
+        """The robot's parameters, with the prosthesis's where it carries one."""
+        self.backend = backend = self._open(spec, settings, params, backend)
         self.robot = backend.params
         self.layout = backend.layout
         self.controller = SlidingModeController(SlidingModeGains())
         self.references = RobotReferences(params.gait_speed_m_s, self.robot)
+        self.target = params_as_dict(params, table)
+        self._carry(spec, settings)
         self.state = RigState.IDLE
         self.seq = 0
         self.t_s = 0.0
         self.faults: list[str] = []
-        self.target = params_as_dict(params, ROBOT_PARAM_TABLE)
         self.applied = dict(self.target)
         self.applied_changed = True
         self._slew = {
             spec_.name: math.inf if spec_.slew_per_s is None else spec_.slew_per_s * self.period_s
-            for spec_ in ROBOT_PARAM_TABLE.specs
+            for spec_ in table.specs
         }
         self.oldest_sample_age_s = 0.0
         self.zero: RobotZero = UNHOMED
@@ -122,23 +129,53 @@ class RobotLoop:
         backend.set_amplifiers_enabled(False)
         backend.command_voltages(0.0, 0.0)
 
+    def _open(
+        self, spec: Any, settings: TestRobotSettings, params: RobotParams,
+        backend: TestRobotBackend | None,
+    ) -> TestRobotBackend:  # fmt: skip
+        """The backend, opened here unless given; with the prosthesis, the parameters
+        must be its table's (the landing target on the belt), named if not."""
+        carrying = settings.prosthesis == "biarticular"
+        if carrying:
+            check_params(params, self.table)
+        if backend is None:
+            sim = RobotSimSettings(settings.seed, carrying, spec.period_s)
+            backend = open_robot_backend(spec.drivers, sim)
+            backend.open()
+        return backend
+
+    def _carry(self, spec: Any, settings: TestRobotSettings) -> None:
+        """The prosthesis's part of the tick, its leg and its references, if it has one."""
+        self._leg = self.robot
+        """The robot as the walk's rest pose sees it: its leg down to the sole."""
+        self.prosthesis: ProsthesisBody | None = None
+        """The prosthesis's stack and gate; None: the robot swings its passive knee."""
+        if settings.prosthesis == "biarticular":
+            pros = self.prosthesis = ProsthesisBody(
+                self.backend, self.target, spec.limits, spec.period_s, spec.stop_ramp_s,
+                spec.design_cache,
+            )  # fmt: skip
+            self._leg, self.references = pros.leg, pros.references
+
     # what the server asks -------------------------------------------------------------------
 
     def ready(self) -> ReadyReport:
-        p, layout = self.robot, self.layout
+        p, layout, pros = self._leg, self.layout, self.prosthesis
         geometry = RobotGeometry(
             thigh_length_m=p.thigh_length_m,
             shank_length_m=p.shank_com_m + p.load_cell_x_m,
             hip_offset_m=p.link2_offset_m,
             standoff_m=p.standoff_m,
             carriage_travel_m=(layout.upper_switch_m, layout.lower_switch_m),
+            ankle_height_m=0.0 if pros is None else pros.backend.foot.ankle_height_m,
         )
+        devices = {"geometry": geometry} | ({} if pros is None else pros.devices())
         kind = self.backend.kind
         return ReadyReport(
             drivers="simulated" if kind == "sim" else kind,
             faults=self.backend.faults or None,
             design=None,
-            devices={"geometry": geometry},
+            devices=devices,
             drivers_status={"homed": "yes" if self.homed else "no"},
         )
 
@@ -207,7 +244,7 @@ class RobotLoop:
         q1, _, q2, _, _, _ = self._joints
         applied = self.applied
         self.walk = Walk(
-            self.robot, self.references, q1, q2, applied["vertical_bias_m"],
+            self._leg, self.references, q1, q2, applied["vertical_bias_m"],
             applied["force_peak_N"], self.settings.stop_move_s,
         )  # fmt: skip
         self._scale = 0.0  # the voltages fade in over stop_ramp_s: no step at start
@@ -240,17 +277,24 @@ class RobotLoop:
         return CommandResult(True)
 
     def change_params(self, change: RobotParamChange) -> None:
-        """Take a validated set: speed, landing target and treadmill now, the bias slewed."""
+        """Take a validated set: speed, landing target and treadmill now, the bias (and
+        the prosthesis's kappa and k_A) slewed."""
         old = dict(self.target)
-        new = params_as_dict(change.params, ROBOT_PARAM_TABLE)
+        new = params_as_dict(change.params, self.table)
         self.target = new
-        for spec in ROBOT_PARAM_TABLE.specs:
+        for spec in self.table.specs:
             if spec.slew_per_s is None:
                 self.applied[spec.name] = new[spec.name]
-        if change.references is not None:
-            self.references = change.references
+        pros = self.prosthesis
+        references = change.references if pros is None else change.footed
+        if pros is not None:
+            if change.ankle_reference is not None:
+                pros.set_reference(change.ankle_reference)
+            pros.set_params(self.applied)
+        if references is not None:
+            self.references = references
             if self.walk is not None:  # the phase carries on: no step in time
-                self.walk.references = change.references
+                self.walk.references = references
         self.backend.set_treadmill_speed(new["treadmill_speed_m_s"])
         if self.walk is not None:
             self.walk.set_force_peak(new["force_peak_N"])
@@ -289,13 +333,12 @@ class RobotLoop:
 
     def tick(self, tick: Tick, lateness_s: float) -> RobotSample:
         """One tick: read, check, compute, saturate, write once; then time advances."""
-        del lateness_s  # the loop process counts overruns; the robot has no use for it
         dt_s = tick.t_s - self.t_s if tick.seq and tick.t_s > self.t_s else self.period_s
         self.seq, self.t_s = tick.seq, tick.t_s
         if self.applied != self.target:
             self._slew_params()
-        backend = self.backend
-        u1_V = u2_V = 0.0
+        backend, pros = self.backend, self.prosthesis
+        u1_V = u2_V = i_ankle_A = i_bowden_A = 0.0
         r: RobotReadings | None = None
         try:
             # read once
@@ -303,12 +346,15 @@ class RobotLoop:
             age_s = (backend.now_ns() - r.time_ns) * 1e-9
             self.oldest_sample_age_s = age_s
             self._sense(r)
+            found_p = None if pros is None else pros.read(dt_s)  # the prosthesis's devices
             # check it: a fault latches before the write, which is then zero
             q1, _, q2, _, _, force_N = self._joints
             found = check_reading(
                 self.settings, self.state, r, age_s, force_N,
                 self._ref[0] - q1, self._ref[1] - q2,
             )  # fmt: skip
+            if found is None and pros is not None:  # the bypass rig's gate on its frame
+                found = found_p or pros.check(lateness_s, backend.now_ns(), self.state in DRIVING)
             if found is not None and self.state not in (RigState.ESTOP, RigState.FAULT):
                 self.fault(*found)
             # compute: homing, the gait or the stop, each through eq. (23)
@@ -319,20 +365,27 @@ class RobotLoop:
             drive = self.state in DRIVING
             u1_V = min(max(u1_V, -lim1), lim1) if drive else 0.0
             u2_V = min(max(u2_V, -lim2), lim2) if drive else 0.0
+            if pros is not None:  # the stack's currents once landed, through the gate
+                state = self.state
+                i_ankle_A, i_bowden_A = pros.compute(
+                    tick.t_s, state in WALKING, state is RigState.STOPPING, landed(self.walk)
+                )
             # write, once
             if drive != self._amplifiers_on:
                 backend.set_amplifiers_enabled(drive)
                 self._amplifiers_on = drive
             backend.command_voltages(u1_V, u2_V)
+            if pros is not None:
+                pros.write(i_ankle_A, i_bowden_A)
             # then time passes up to the next deadline
             next_s = tick.t_s + self.period_s
             backend.advance(next_s - self._backend_time_s)
             self._backend_time_s = next_s
         except Exception as error:  # any bug in a tick ends at zero volts, latched
             self.fault(FaultCode.INTERNAL, f"{type(error).__name__}: {error}")
-            u1_V = u2_V = 0.0
+            u1_V = u2_V = i_ankle_A = i_bowden_A = 0.0
             self._write_zero()
-        return self._sample(tick, r, u1_V, u2_V)
+        return self._sample(tick, r, u1_V, u2_V, i_ankle_A, i_bowden_A)
 
     def close(self) -> None:
         """Zero volts, servo off, and the backend closed."""
@@ -410,10 +463,16 @@ class RobotLoop:
             now = self.applied[name]
             step = self._slew[name]
             self.applied[name] = min(max(target, now - step), now + step)
+        if self.prosthesis is not None:
+            self.prosthesis.set_params(self.applied)
         self.applied_changed = True
 
     def _write_zero(self) -> None:
-        """Zero volts and the servo off, whatever else failed."""
+        """Zero volts and the servo off (and zero current), whatever else failed."""
+        if self.prosthesis is not None:
+            problem = self.prosthesis.write_zero()
+            if problem:
+                self.faults.append(f"{FaultCode.INTERNAL}: {problem}")
         try:
             self.backend.command_voltages(0.0, 0.0)
             self.backend.set_amplifiers_enabled(False)
@@ -421,10 +480,13 @@ class RobotLoop:
         except Exception as error:  # nothing more to do than say so
             self.faults.append(f"{FaultCode.INTERNAL}: zero not taken: {error}")
 
-    def _sample(self, tick: Tick, r: RobotReadings | None, u1_V: float, u2_V: float) -> RobotSample:
+    def _sample(
+        self, tick: Tick, r: RobotReadings | None, u1_V: float, u2_V: float,
+        i_ankle_A: float, i_bowden_A: float,
+    ) -> RobotSample:  # fmt: skip
         q1, _, q2, _, q3, force_N = self._joints
         walk = self.walk
-        return RobotSample(
+        sample = RobotSample(
             seq=tick.seq,
             t_s=tick.t_s,
             gait_phase=0.0 if walk is None else walk.phase,
@@ -442,12 +504,16 @@ class RobotLoop:
             limit_switches=0 if r is None else r.limit_switches,
             tick_monotonic_ns=tick.monotonic_ns,
         )
+        pros = self.prosthesis
+        return sample if pros is None else pros.sample(sample, tick, i_ankle_A, i_bowden_A)
 
     def _enter(self, state: RigState, why: str) -> None:
         if state is not RigState.HOMING:
             self.homing = None
         if state not in WALKING:
             self.walk = None
+            if self.prosthesis is not None:  # the next write is zero current
+                self.prosthesis.halt()
         previous = self.state
         self.state = state
         if previous is not state:

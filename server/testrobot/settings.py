@@ -16,12 +16,8 @@ from dataclasses import dataclass
 from typing import Any
 
 PROSTHESES = ("none", "biarticular")
-"""What `prosthesis` may name; only "none" runs live."""
-OFFLINE_ONLY = (
-    'prosthesis = "biarticular" runs offline only, '
-    "`biartic simulate --rig-type testrobot --prosthesis biarticular`; the live robot carries "
-    'its passive knee ("none")'
-)
+"""What `prosthesis` may name: the robot's passive knee, or the biarticular prosthesis
+(server/testrobot/prosthesis_body.py)."""
 
 
 class TestRobotSettingsError(ValueError):
@@ -42,8 +38,8 @@ class TestRobotSettings:
     __test__ = False
 
     prosthesis: str = "none"
-    """What the robot swings: "none" its passive knee (Richter et al.); the biarticular
-    prosthesis runs offline only for now."""
+    """What the robot swings: "none" its passive knee (Richter et al.), "biarticular"
+    the biarticular prosthesis (Zeiss et al. 2020) with its own controllers."""
     tracking_error_limit_m: float = 0.025
     """|q1_d - q1| beyond which running faults (TRACKING_ERROR): 100 times the 0.24 mm
     RMSE of docs/testrobot.md, half the hip's excursion."""
@@ -67,8 +63,6 @@ class TestRobotSettings:
             raise TestRobotSettingsError(
                 "prosthesis", f"{self.prosthesis!r} is not one of {', '.join(PROSTHESES)}"
             )
-        if self.prosthesis != "none":
-            raise TestRobotSettingsError("prosthesis", OFFLINE_ONLY)
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name in ("prosthesis", "seed"):
