@@ -4,7 +4,8 @@ cylinders and spheres for a robot's geometry.
 Sizes and places in metres, in the frame of the body a part belongs to: the column in
 the world, the carriage's parts about the hip axis (in the carriage's frame, which the
 vertical stage moves), the thigh and the shank hanging from their proximal axis along
--z, the foot's frame at the shank's end (the load cell) with its sole at z = 0. The
+-z, the foot's frame at the shank's end (the load cell) with its sole at z = 0 (with
+the prosthesis: at its ankle, the sole `ankle_height_m` below). The
 robot's own dimensions come from its `RobotGeometry` (contract/testrobot.py); the rest is
 the drawing's. Dataflow position: the console, under console/robot_scene.py.
 """
@@ -92,10 +93,12 @@ def shank_parts(g: RobotGeometry) -> tuple[Part, ...]:
 
 
 def foot_parts(g: RobotGeometry) -> tuple[Part, ...]:
-    """The foot, rigid on the shank, its sole through the load cell."""
+    """The foot, its sole through the load cell: rigid on the shank, or, with an ankle
+    (`ankle_height_m` above 0), in the ankle's frame, the sole that far below it."""
     length = g.foot_length_m
     x = (0.5 - FOOT_HEEL_SHARE) * length
+    z = -g.ankle_height_m
     return (
-        ("foot", "box", (length, 0.09, 0.04), _FOOT, (x, 0.0, 0.026), False),
-        ("sole", "box", (length + 0.004, 0.094, 0.012), _SOLE, (x, 0.0, 0.006), False),
+        ("foot", "box", (length, 0.09, 0.04), _FOOT, (x, 0.0, z + 0.026), False),
+        ("sole", "box", (length + 0.004, 0.094, 0.012), _SOLE, (x, 0.0, z + 0.006), False),
     )

@@ -13,7 +13,10 @@ carriage (the worm gearbox, its motor, and the hip axle d_0 out to the leg), the
 (link 2, l_2) at q2, the passive knee and the shank (link 3, l_3) at q3, the rigid foot
 whose sole passes through the load cell at the shank's end, the belt s_z below the
 paper's origin with its stripes moving backward at the commanded treadmill speed, the
-ground force F_GV as an arrow up from the load cell (0.4 m per kN), and the three limit
+ground force F_GV as an arrow up from the load cell (0.4 m per kN); with the biarticular
+prosthesis (its geometry's `ankle_height_m` above 0) the foot turns about its ankle by
+the sample's `ankle_angle_rad` (dorsiflexion positive, toe up), else it stays rigid on
+the shank; and the three limit
 switches (the carriage's upper and lower end of travel on the column, the rotary
 stage's home switch on its gearbox) lit amber while they read closed. Frames and the
 mapping of the paper's z0-down coordinates onto the console's z-up world:
@@ -92,6 +95,7 @@ class RobotScene:
         self._carriage_m = 0.0
         self._thigh_rad = math.pi / 2.0
         self._knee_rad = 0.0
+        self._ankle_rad = 0.0
         self._force_N = 0.0
         self._switches = 0
         self._belt_travel_m = 0.0
@@ -169,7 +173,7 @@ class RobotScene:
         self._foot = scene.add_frame(
             "/robot/carriage/thigh/shank/foot",
             show_axes=False,
-            position=(0.0, 0.0, -g.shank_length_m),
+            position=(0.0, 0.0, -(g.shank_length_m - g.ankle_height_m)),
         )
         for frame, parts in (
             ("/robot/carriage", carriage_parts(g)),
@@ -200,6 +204,7 @@ class RobotScene:
         self._carriage_m = _finite(sample.carriage_m, self._carriage_m)
         self._thigh_rad = _finite(sample.thigh_angle_rad, self._thigh_rad)
         self._knee_rad = _finite(sample.knee_angle_rad, self._knee_rad)
+        self._ankle_rad = _finite(sample.ankle_angle_rad, self._ankle_rad)
         self._force_N = _finite(sample.ground_force_N, self._force_N)
         self._switches = sample.limit_switches
         speed = sample.treadmill_speed_m_s
@@ -212,6 +217,8 @@ class RobotScene:
         self._carriage.position = (0.0, 0.0, hip_height_m(self._carriage_m, g))
         self._thigh.wxyz = about_lateral(thigh_drawn_rad(self._thigh_rad))
         self._shank.wxyz = about_lateral(knee_drawn_rad(self._knee_rad))
+        if g.ankle_height_m > 0.0:  # a foot on an ankle: toe up as alpha grows
+            self._foot.wxyz = about_lateral(self._ankle_rad)
         arrow = ground_force_arrow(self.joint_positions["foot"], self._force_N)
         if arrow is not None:
             self._arrow.points = arrow
