@@ -32,10 +32,11 @@ from server.testrobot.prosthesis_run import (
 DURATION_S = 12.0
 IN_THE_AIR = robot_params.TestRobotParams(standoff_m=5.0)
 """A belt far below the foot: the leg swings free."""
-ANKLE_TRACKING_FACTOR = 2.5
-"""How much worse than the bypass rig's the ankle torque tracks on the robot, at most:
-the robot's straight stance knee slaps the foot down at heel strike (docs/testrobot.md,
-"The biarticular prosthesis on the robot")."""
+ANKLE_TRACKING_FACTOR = 1.5
+"""How much worse than the bypass rig's the ankle torque tracks on the robot, at most: the
+requirement. Measured 1.48 here (1.64 against 1.11 Nm); the straight stance knee still
+slaps the foot at heel strike (docs/testrobot.md, "The biarticular prosthesis on the
+robot")."""
 
 
 def swinging(q2_rate_rad_per_s: float = -0.5, q3_rate_rad_per_s: float = 0.8) -> RobotState:

@@ -11,9 +11,10 @@ foot is then
 
 with the normative thigh, knee and ankle angles, l_a knee to ankle, and z_heel, z_toe how
 far below the ankle the heel and toe points are with the foot at psi from the belt
-(toe down positive). As in trajectory.py the hip rides on the longer of the two legs,
-H = max(h(phase), h(phase + 1/2)), refitted with `HIP_HARMONICS`. The thigh's
-reference is trajectory.py's, unchanged.
+(toe down positive). The hip rides on this leg from `LEADING_LEG_FROM_PHASE` (where the
+passive knee's swing has ended on its stop) to the normative toe-off and on the other leg,
+half a stride later, in between; refitted with `HIP_HARMONICS`. The thigh's reference is
+trajectory.py's, unchanged.
 Dataflow position: gait speed and foot geometry in -> `FootedTrajectory.arrays(time_s)`
 -> the references of server.testrobot.sliding_mode.
 """
@@ -34,6 +35,16 @@ from server.testrobot.trajectory import (
     TestRobotTrajectory,
     TrajectoryArrays,
 )
+
+LEADING_LEG_FROM_PHASE = 0.93
+"""Where the hip starts to ride on the leading leg: the robot's passive knee reaches its
+extension stop at 0.93 of the stride (measured, 85 ms before the profile's heel strike;
+a person's knee at 0.97), and from there the straight leg is as long as it gets, so the
+hip planting it brings the heel down as the swing ends. Riding on the other leg until
+the profile's heel strike (phase 0) left the straight leg hanging for 85 ms while the
+gyroscope's touchdown had fired (65 ms before the heel touched, against 32 ms on the
+bypass rig), and eq. (24)'s loading-response reference then plantarflexed the free foot
+(docs/testrobot.md, "The biarticular prosthesis on the robot")."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +67,7 @@ class FootedTrajectory:
         foot: FootGeometry,
         standoff_m: float,
         clearance_m: float,
+        leading_leg_from_phase: float = LEADING_LEG_FROM_PHASE,
     ) -> None:
         sole_m = foot.ankle_from_knee_m + foot.ankle_height_m
         self._thigh = TestRobotTrajectory(
@@ -64,6 +76,11 @@ class FootedTrajectory:
         self.stride_time_s = self._thigh.stride_time_s
         self.toe_off_phase = self._thigh.toe_off_phase
         curves = normative_curves(speed_m_s, PHASE_SAMPLES)
+        if not curves.toe_off_phase < leading_leg_from_phase <= 1.0:
+            raise ValueError(
+                f"leading_leg_from_phase={leading_leg_from_phase!r} must be in swing, "
+                f"within ({curves.toe_off_phase:.3f}, 1]"
+            )
         phase = np.arange(PHASE_SAMPLES) / PHASE_SAMPLES
         shank = curves.thigh_angle_rad  # the knee straight in stance, on its stop
         psi = -(shank + curves.ankle_angle_rad)
@@ -75,7 +92,8 @@ class FootedTrajectory:
             + np.maximum(heel, toe)
         )
         other_leg_m = np.roll(hip_over_foot_m, -(PHASE_SAMPLES // 2))
-        hip_height_m = np.where(phase < curves.toe_off_phase, hip_over_foot_m, other_leg_m)
+        on_this_leg = (phase < curves.toe_off_phase) | (phase >= leading_leg_from_phase)
+        hip_height_m = np.where(on_this_leg, hip_over_foot_m, other_leg_m)
         self._hip = FourierSeries.fit(phase, hip_height_m, HIP_HARMONICS)
         self.standoff_m = standoff_m
         self.clearance_m = clearance_m
