@@ -10,9 +10,11 @@ with one input (the readings) and one output (two voltages) that, in turn:
    switch closes is the count at which it closes: that count is q1 = the switch's known
    position. The carriage then holds just below the switch, the foot far above the belt;
 2. the same for the thigh on the rotary home switch (q2 grows towards it);
-3. swings the thigh to hanging (q2 = pi/2), where the knee rests on its extension stop,
-   and waits for the knee to be still: that count is q3 = 0, and the load cell's mean
-   over the wait, the foot in the air, is its tare;
+3. swings the thigh to `KNEE_ZERO_THIGH_BACK_rad` behind hanging, where gravity holds
+   the straight shank on the knee's extension stop (a prosthesis's foot, its centre of
+   mass ahead of the ankle, would flex a hanging knee off it), and waits for the knee
+   to be still: that count is q3 = 0, and the load cell's mean over the wait, the foot
+   in the air, is its tare;
 4. moves both stages to the start pose (the references at phase 0) and is done.
 
 A switch not found within its stage's travel (or search range), one that does not open
@@ -34,6 +36,12 @@ from contract.testrobot import ROTARY_LIMIT_SWITCH, UPPER_LIMIT_SWITCH
 from drivers.interfaces import RobotReadings, RobotSensorLayout
 from server.testrobot.moves import Quintic, move_duration_s
 from server.testrobot.sliding_mode import SlidingModeController, SlidingModeInputs
+
+KNEE_ZERO_THIGH_BACK_rad = math.radians(20.0)
+"""Where the knee's zero is taken: the thigh this far behind hanging, so that the shank's
+weight presses the knee onto its extension stop with m_3 g c_3 sin(20 deg), 2.5 Nm for
+Table 1's leg and 3.5 Nm with the prosthesis, against the prosthesis's foot's 0.4 Nm
+that flexes a hanging knee off it; inside the 40 deg to the rotary home switch."""
 
 
 class HomingStatus(Enum):
@@ -308,7 +316,7 @@ class Homing:
             if why == "latched":
                 assert rotary.latched is not None
                 self._offsets[1] = layout.rotary_home_switch_rad - rotary.latched
-                hanging = math.pi / 2.0 - self._offsets[1]
+                hanging = math.pi / 2.0 + KNEE_ZERO_THIGH_BACK_rad - self._offsets[1]
                 self._hold[0] = first[0]
                 self._moves = (
                     Quintic(first[0], 0.0, 0.0, first[0], 1e-3),
