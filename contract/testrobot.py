@@ -164,37 +164,3 @@ def robot_plot_groups() -> list[PlotGroup]:
             ],
         ),
     ]
-
-
-def prosthesis_plot_groups(ankle_lever_arm_m: float) -> list[PlotGroup]:
-    """The plots of the prosthesis the robot carries, after the robot's: the ankle torque
-    and its shares (eq. 25-27), the Bowden force and the cable's knee torque (eq. 28)."""
-
-    def s(label: str, field: str, colour: str, scale: float = 1.0) -> PlotSeries:
-        return PlotSeries(label=label, field=field, scale=scale, colour=colour)
-
-    return [
-        PlotGroup(
-            title="Ankle torque",
-            unit="Nm",
-            series=[
-                s("M_ref", "ankle_torque_ref_Nm", "#222222"),
-                s("M_ankle", "ankle_torque_Nm", "#1f77b4"),
-                s("M_P", "prosthesis_torque_Nm", "#2ca02c"),
-                s("M_B", "bowden_force_N", "#d62728", ankle_lever_arm_m),
-            ],
-        ),
-        PlotGroup(
-            title="Bowden force",
-            unit="N",
-            series=[
-                s("F_B,des", "bowden_force_des_N", "#999999"),
-                s("F_B", "bowden_force_N", "#d62728"),
-            ],
-        ),
-        PlotGroup(
-            title="Knee torque (cable)",
-            unit="Nm",
-            series=[s("M_knee", "knee_torque_Nm", "#9467bd")],
-        ),
-    ]

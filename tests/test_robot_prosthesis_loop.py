@@ -248,7 +248,7 @@ def test_the_description_carries_the_prosthesis_geometry_and_plots() -> None:
     assert description.geometry.segments.shank_length_m == foot.ankle_from_knee_m
     titles = [group.title for group in description.plots]
     assert titles[:2] == ["Vertical stage", "Thigh angle"]
-    assert {"Ankle torque", "Bowden force", "Knee torque (cable)"} <= set(titles)
+    assert {"Ankle torque", "Bowden force", "Knee torque"} <= set(titles)
     # without the prosthesis: the robot's plots only, and its samples carry zeros
     plain = TESTROBOT_RIG_TYPE.describe(RigSpec(rig_type="testrobot", params=RobotParams()), None)
     assert "Ankle torque" not in [group.title for group in plain.plots]

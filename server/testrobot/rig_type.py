@@ -15,7 +15,7 @@ Dataflow position: a declaration read at start-up (server/rig_types.py lists it)
 from __future__ import annotations
 
 from contract.description import RigDescription, Segments
-from contract.testrobot import RIG_TYPE, RobotGeometry, prosthesis_plot_groups, robot_plot_groups
+from contract.testrobot import RIG_TYPE, RobotGeometry, robot_plot_groups
 from drivers.backends import ProsthesisOnRobotParams
 from drivers.interfaces import ProsthesisFoot
 from server.description import describe_rig
@@ -31,6 +31,10 @@ from server.testrobot.robot_params import (
 )
 from server.testrobot.settings import TestRobotSettings
 
+PROSTHESIS_PLOTS = ("Ankle torque", "Bowden force", "Knee torque")
+"""The bypass rig's plots (server/description.py) the robot's description adds with the
+prosthesis, after its own: the ankle torque and its shares (eq. 25-27), the Bowden force
+and the cable's knee torque (eq. 28); the fields are RobotSample's too."""
 ROBOT_DRIVERS = ("sim",)
 """The robot's backends: the simulated one (the hardware's analog I/O is not written yet)."""
 
@@ -59,12 +63,12 @@ def _describe(spec: RigSpec, report: ReadyReport | None) -> RigDescription:
         heel_behind_ankle_m=foot.heel_back_m,
         toe_ahead_of_ankle_m=foot.toe_forward_m,
     )
+    prosthesis = describe_rig(ankle, bowden, segments)
+    plots = [group for group in prosthesis.plots if group.title in PROSTHESIS_PLOTS]
     return RigDescription(
-        rig_type=RIG_TYPE,
-        robot=geometry,
-        geometry=describe_rig(ankle, bowden, segments).geometry,
-        plots=robot_plot_groups() + prosthesis_plot_groups(bowden.ankle_lever_arm_m),
-    )
+        rig_type=RIG_TYPE, robot=geometry, geometry=prosthesis.geometry,
+        plots=robot_plot_groups() + plots,
+    )  # fmt: skip
 
 
 def _check(spec: RigSpec) -> None:

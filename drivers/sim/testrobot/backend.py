@@ -189,26 +189,7 @@ class SimulatedTestRobot:
             raise ValueError(
                 f"fault must be one of {', '.join(self.faults)}, not {fault!r}"
             ) from None
-        sensors = self._sensors
-        vertical = sensors.vertical
-        vertical.stuck_at = None
-        vertical.slip_counts = 0
-        sensors.forced_closed = sensors.forced_open = 0
-        sensors.load_cell_override_N = None
-        if drill is RobotDrill.STUCK_VERTICAL_ENCODER:
-            vertical.stuck_at = vertical.counts(self._state.q1_m)
-        elif drill is RobotDrill.VERTICAL_ENCODER_SLIP:
-            vertical.slip_counts = SLIP_COUNTS
-        elif drill is RobotDrill.NAN_LOAD_CELL:
-            sensors.load_cell_override_N = math.nan
-        elif drill is RobotDrill.LOAD_CELL_OVERLOAD:
-            sensors.load_cell_override_N = OVERLOAD_N
-        elif drill is RobotDrill.STUCK_UPPER_SWITCH:
-            sensors.forced_closed = UPPER_SWITCH_BIT
-        elif drill is RobotDrill.DEAD_UPPER_SWITCH:
-            sensors.forced_open = UPPER_SWITCH_BIT
-        elif drill is RobotDrill.DEAD_ROTARY_SWITCH:
-            sensors.forced_open = ROTARY_HOME_SWITCH_BIT
+        apply_drill(self._sensors, drill, self._state.q1_m)
         self._drill = drill
 
     # for test harnesses and benches; the server never touches these -------------------------
@@ -248,3 +229,26 @@ class SimulatedTestRobot:
             rotary_viscous_Nm_s_per_rad=WORM_HOLDING_Nm_s_per_rad,
         )
         return TestRobotModel(powered), TestRobotModel(held, max_substep_s=HELD_SUBSTEP_s)
+
+
+def apply_drill(sensors: RobotSensors, drill: RobotDrill, q1_m: float) -> None:
+    """Set one of the robot's sensor drills (ending the one in force), the carriage at q1."""
+    vertical = sensors.vertical
+    vertical.stuck_at = None
+    vertical.slip_counts = 0
+    sensors.forced_closed = sensors.forced_open = 0
+    sensors.load_cell_override_N = None
+    if drill is RobotDrill.STUCK_VERTICAL_ENCODER:
+        vertical.stuck_at = vertical.counts(q1_m)
+    elif drill is RobotDrill.VERTICAL_ENCODER_SLIP:
+        vertical.slip_counts = SLIP_COUNTS
+    elif drill is RobotDrill.NAN_LOAD_CELL:
+        sensors.load_cell_override_N = math.nan
+    elif drill is RobotDrill.LOAD_CELL_OVERLOAD:
+        sensors.load_cell_override_N = OVERLOAD_N
+    elif drill is RobotDrill.STUCK_UPPER_SWITCH:
+        sensors.forced_closed = UPPER_SWITCH_BIT
+    elif drill is RobotDrill.DEAD_UPPER_SWITCH:
+        sensors.forced_open = UPPER_SWITCH_BIT
+    elif drill is RobotDrill.DEAD_ROTARY_SWITCH:
+        sensors.forced_open = ROTARY_HOME_SWITCH_BIT

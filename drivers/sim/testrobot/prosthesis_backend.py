@@ -29,8 +29,6 @@ from typing import Self
 
 from drivers.backends import RobotSimSettings
 from drivers.interfaces import (
-    ROTARY_HOME_SWITCH_BIT,
-    UPPER_SWITCH_BIT,
     AnkleProsthesisParams,
     BowdenActuatorParams,
     ProsthesisFoot,
@@ -41,12 +39,11 @@ from drivers.interfaces import (
 from drivers.sim.faults import FaultyDevices, InjectedFault
 from drivers.sim.testrobot.backend import (
     BRAKE_HOLDING_N,
-    OVERLOAD_N,
-    SLIP_COUNTS,
     START_STATE,
     HELD_SUBSTEP_s,
     RobotDrill,
     WORM_HOLDING_Nm_s_per_rad,
+    apply_drill,
 )
 from drivers.sim.testrobot.coupled import RobotWithProsthesis
 from drivers.sim.testrobot.model import RobotState
@@ -290,25 +287,5 @@ class SimulatedRobotWithProsthesis:
         rig.imu.sample(plant, now_ns)
 
     def _robot_drill(self, drill: RobotDrill) -> None:
-        """The robot's drills as `SimulatedTestRobot.inject` sets them on its sensors."""
-        sensors = self._sensors
-        vertical = sensors.vertical
-        vertical.stuck_at = None
-        vertical.slip_counts = 0
-        sensors.forced_closed = sensors.forced_open = 0
-        sensors.load_cell_override_N = None
-        if drill is RobotDrill.STUCK_VERTICAL_ENCODER:
-            vertical.stuck_at = vertical.counts(self._plant.q1_m)
-        elif drill is RobotDrill.VERTICAL_ENCODER_SLIP:
-            vertical.slip_counts = SLIP_COUNTS
-        elif drill is RobotDrill.NAN_LOAD_CELL:
-            sensors.load_cell_override_N = math.nan
-        elif drill is RobotDrill.LOAD_CELL_OVERLOAD:
-            sensors.load_cell_override_N = OVERLOAD_N
-        elif drill is RobotDrill.STUCK_UPPER_SWITCH:
-            sensors.forced_closed = UPPER_SWITCH_BIT
-        elif drill is RobotDrill.DEAD_UPPER_SWITCH:
-            sensors.forced_open = UPPER_SWITCH_BIT
-        elif drill is RobotDrill.DEAD_ROTARY_SWITCH:
-            sensors.forced_open = ROTARY_HOME_SWITCH_BIT
+        apply_drill(self._sensors, drill, self._plant.q1_m)
         self._drill = drill
