@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from contract.design import ControllerDesign
-from contract.states import RigState
+from contract.messages import Event
+from contract.states import EventKind, RigState
 from drivers.interfaces import BusCounts
 from server.clock import Tick
 
@@ -41,6 +42,33 @@ class ReadyReport:
     """What the rig type's description is built from (server/rig_types.py), its own keys."""
     drivers_status: dict[str, str] = field(default_factory=dict)
     """Extra entries of `Status.drivers` as of bring-up (`homed`: no, ...)."""
+
+
+class _Clocked(Protocol):
+    seq: int
+    t_s: float
+    state: RigState
+
+
+def loop_event(
+    body: _Clocked,
+    kind: str,
+    detail: str,
+    old: dict[str, float] | None = None,
+    new: dict[str, float] | None = None,
+    who: str = "",
+) -> Event:
+    """An event of a body, at its tick and in its state (after the change it reports)."""
+    return Event(
+        seq=body.seq,
+        kind=EventKind(kind),
+        detail=detail,
+        t_s=body.t_s,
+        old=old,
+        new=new,
+        who=who,
+        state=body.state,
+    )
 
 
 class LoopBody(Protocol):

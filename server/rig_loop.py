@@ -34,7 +34,7 @@ import msgspec
 from contract.design import ControllerDesign
 from contract.experiments import ExperimentName
 from contract.messages import Event, TelemetrySample
-from contract.states import EventKind, FaultCode, RigState
+from contract.states import FaultCode, RigState
 from drivers.backends import (
     CalibrationFile,
     CanConfig,
@@ -51,7 +51,7 @@ from server.control.design_summary import controller_design
 from server.experiments.catalogue import EXPERIMENTS, amplitude_refusal, experiment_names
 from server.experiments.context import ExperimentContext
 from server.experiments.runner import ExperimentRunner
-from server.loop_body import CommandResult, ReadyReport
+from server.loop_body import CommandResult, ReadyReport, loop_event
 from server.normative import ankle_reference, normative_curves
 from server.params import PARAM_TABLE, ControlParams, ParamTable, params_as_dict
 from server.reference import ReferenceTable
@@ -592,18 +592,7 @@ class RigLoop:
         new: dict[str, float] | None = None,
         who: str = "",
     ) -> None:
-        self._emit(
-            Event(
-                seq=self.seq,
-                kind=EventKind(kind),
-                detail=detail,
-                t_s=self.t_s,
-                old=old,
-                new=new,
-                who=who,
-                state=self.state,
-            )
-        )
+        self._emit(loop_event(self, kind, detail, old, new, who))
 
 
 _MOVING = (RigState.RUNNING, RigState.STOPPING, RigState.EXPERIMENT)

@@ -105,6 +105,24 @@ class RobotZero:
     knee_offset_rad: float = 0.0
     load_cell_tare_N: float = 0.0
 
+    def joints(
+        self, r: RobotReadings, layout: RobotSensorLayout
+    ) -> tuple[float, float, float, float, float, float]:
+        """q1, q1', q2, q2', q3 and the tared load cell of one reading."""
+        s1, s2, s3 = (
+            layout.vertical_m_per_count,
+            layout.rotary_rad_per_count,
+            layout.knee_rad_per_count,
+        )
+        return (
+            r.vertical_counts * s1 + self.vertical_offset_m,
+            r.vertical_counts_per_s * s1,
+            r.rotary_counts * s2 + self.rotary_offset_rad,
+            r.rotary_counts_per_s * s2,
+            r.knee_counts * s3 + self.knee_offset_rad,
+            r.load_cell_N - self.load_cell_tare_N,
+        )
+
 
 UNHOMED = RobotZero()
 """Before homing: joints counted from power-up, the load cell raw."""

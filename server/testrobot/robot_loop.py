@@ -34,12 +34,12 @@ from collections.abc import Callable
 from typing import Any
 
 from contract.messages import Event
-from contract.states import EventKind, FaultCode, RigState
+from contract.states import FaultCode, RigState
 from contract.testrobot import RobotGeometry, RobotSample
 from drivers.backends import RobotSimSettings, open_robot_backend
 from drivers.interfaces import BusCounts, RobotReadings, TestRobotBackend
 from server.clock import Tick
-from server.loop_body import CommandResult, ReadyReport
+from server.loop_body import CommandResult, ReadyReport, loop_event
 from server.params import check_params, params_as_dict
 from server.testrobot.homing import UNHOMED, Homing, HomingStatus, RobotZero
 from server.testrobot.prosthesis_body import ProsthesisBody, landed
@@ -396,20 +396,7 @@ class RobotLoop:
 
     def _sense(self, r: RobotReadings) -> None:
         """The joints from the counts: counts x step + the homing's offset."""
-        layout, zero = self.layout, self.zero
-        s1, s2, s3 = (
-            layout.vertical_m_per_count,
-            layout.rotary_rad_per_count,
-            layout.knee_rad_per_count,
-        )
-        self._joints = (
-            r.vertical_counts * s1 + zero.vertical_offset_m,
-            r.vertical_counts_per_s * s1,
-            r.rotary_counts * s2 + zero.rotary_offset_rad,
-            r.rotary_counts_per_s * s2,
-            r.knee_counts * s3 + zero.knee_offset_rad,
-            r.load_cell_N - zero.load_cell_tare_N,
-        )
+        self._joints = self.zero.joints(r, self.layout)
 
     def _compute(self, r: RobotReadings, dt_s: float) -> tuple[float, float]:
         state = self.state
@@ -527,15 +514,4 @@ class RobotLoop:
         new: dict[str, float] | None = None,
         who: str = "",
     ) -> None:
-        self._emit(
-            Event(
-                seq=self.seq,
-                kind=EventKind(kind),
-                detail=detail,
-                t_s=self.t_s,
-                old=old,
-                new=new,
-                who=who,
-                state=self.state,
-            )
-        )
+        self._emit(loop_event(self, kind, detail, old, new, who))
