@@ -13,7 +13,10 @@ The rig's type (contract/rig_types.py) decides how its telemetry decodes and wha
 session's telemetry channel holds; the recorder learns it from the rig's status (or,
 when a session is to open before any status came, from its description). Telemetry
 that arrives before is kept undecoded for the pre-roll; a rig whose type changes (another
-server under the same name) ends the open session.
+server under the same name) ends the open session. When the server goes (its liveliness
+token is withdrawn, or its link lost: a server killed mid-session) the open session ends
+at once with `ended = "server lost"`, every tick that reached the recorder in it, and
+what the recorder knew of that server is forgotten.
 
 The recorder answers biartic/<rig>/recorder (record on or off, the operator's notes)
 and publishes `RecorderStatus` on biartic/<rig>/recorder/status twice a second. A write
@@ -60,6 +63,8 @@ from recordings.format import ParamSet, TickSample
 from recordings.session_writer import SessionWriter, new_session_path, why_not_written
 
 PREROLL_TICKS = 2000
+SERVER_LOST = "server lost"
+"""How a session ends whose server went (its liveliness token withdrawn or lost)."""
 STATUS_PERIOD_S = 0.5
 QUERY_TIMEOUT_S = 2.0
 _ENDS = ("idle", "estop", "fault")
@@ -144,6 +149,7 @@ class Recorder:
             s.declare_subscriber(keys.status, self._queued("status")),
             s.declare_subscriber(keys.events, self._queued("event")),
         ]
+        self._subscribers.append(s.liveliness().declare_subscriber(keys.alive, self._on_alive))
         self._queryable = s.declare_queryable(keys.recorder, self._on_query)
         self._status = s.declare_publisher(keys.recorder_status)
 
@@ -154,6 +160,10 @@ class Recorder:
             put((kind, sample.payload.to_bytes()))
 
         return on_sample
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:  # after every sample it sent before
+            self._queue.put(("gone", b""))
 
     # the writer thread ------------------------------------------------------------------
 
@@ -189,6 +199,8 @@ class Recorder:
                 self._on_telemetry(payload)
             elif kind == "status":
                 self._on_status(msgspec.json.decode(payload, type=Status))
+            elif kind == "gone":
+                self._on_server_gone()
             else:
                 self._on_event(msgspec.json.decode(payload, type=Event))
         except (msgspec.DecodeError, msgspec.ValidationError):
@@ -265,6 +277,17 @@ class Recorder:
                     self._close(session.ended)
         elif opens:
             self._start(event.seq, "auto")
+
+    def _on_server_gone(self) -> None:
+        """The server's token went: end the session, and forget that server's ticks (a
+        new one counts from 0 again) and its type."""
+        self._close(SERVER_LOST)
+        self._deferred = None
+        self._preroll.clear()
+        self._undecoded.clear()
+        self._last_seq = -1
+        self._state = "idle"
+        self._rig_type = None
 
     # the rig type -----------------------------------------------------------------------
 

@@ -337,3 +337,42 @@ def test_an_experiment_is_recorded_as_a_session_of_its_own(tmp_path: Path) -> No
     assert details[0].startswith("begin ankle-steps")
     assert details[-1] == "end ankle-steps: done"
     assert sum(d.startswith("step ankle-steps") for d in details) == 6
+
+
+def test_a_server_killed_mid_session_ends_the_session_as_server_lost(tmp_path: Path) -> None:
+    """SIGKILL leaves no time for a last event: the server's liveliness token goes with
+    its link, and the recorder ends the session then, with every tick it was sent."""
+    out = tmp_path / "sessions"
+    telemetry = Collector()
+    with running_server("reclost") as server:
+        heard = server.session.declare_subscriber(server.keys.telemetry_batch, telemetry.add_json)
+        statuses, watched = _watch_recorder(server)
+        argv = server.process.args
+        assert isinstance(argv, list)
+        endpoint = str(argv[argv.index("--listen") + 1])
+        recorder = subprocess.Popen(
+            [sys.executable, "-m", "biartic", "record", "--rig", "reclost", "--out", str(out),
+             "--connect", endpoint],
+            env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+        )  # fmt: skip
+        try:
+            wait_until(lambda: (_recorder_status(statuses) or {}).get("state") == "waiting", 60.0)
+            server.command("start")
+            wait_until(
+                lambda: float(str((_recorder_status(statuses) or {}).get("duration_s", 0))) > 2.0
+            )
+            server.process.send_signal(signal.SIGKILL)
+            server.process.wait()
+            wait_until(lambda: (_recorder_status(statuses) or {}).get("state") == "waiting", 30.0)
+        finally:
+            heard.undeclare()  # type: ignore[no-untyped-call]
+            watched.undeclare()  # type: ignore[no-untyped-call]
+            stop_process(recorder)
+    (path,) = out.glob("*.mcap")
+    session = read_session(path)
+    assert session.complete
+    assert session.metadata["biartic.result"]["ended"] == "server lost"
+    seqs = [s.seq for s in session.samples]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    sent = [int(str(s["seq"])) for s in telemetry.snapshot()]
+    assert seqs[-1] == max(sent)  # every tick the server published, up to its last
