@@ -270,8 +270,8 @@ def test_parameter_changes_are_events_and_the_bias_is_slewed() -> None:
     assert event.kind is EventKind.PARAM
     assert event.who == "op"
     assert event.new == {"gait_speed_m_s": 1.2, "vertical_bias_m": 0.02, "treadmill_speed_m_s": 0.8}
-    assert rig.robot.treadmill_speed_m_s == 0.8
     rig.run(0.5)
+    assert rig.robot.treadmill_speed_m_s == 0.8  # written by a tick, not by the set
     assert rig.loop.applied["vertical_bias_m"] == pytest.approx(0.01)  # 20 mm/s
     rig.run(0.6)
     assert rig.loop.applied["vertical_bias_m"] == 0.02
@@ -316,3 +316,15 @@ def test_settings_decode_from_toml_and_name_a_bad_field() -> None:
     assert TestRobotSettings.from_toml({"prosthesis": "biarticular"}).prosthesis == "biarticular"
     with pytest.raises(TestRobotSettingsError, match="'peg' is not one of none, biarticular"):
         TestRobotSettings.from_toml({"prosthesis": "peg"})
+
+
+def test_a_new_treadmill_speed_goes_out_with_the_next_ticks_write() -> None:
+    """A parameter set between ticks writes nothing itself: the tick's one write does."""
+    rig = Rig()
+    rig.tick()
+    before = rig.robot.treadmill_speed_m_s
+    new = RobotParams(treadmill_speed_m_s=before + 0.2)
+    rig.loop.change_params(prepare_robot_change(RobotParams(), new, "test"))
+    assert rig.robot.treadmill_speed_m_s == before
+    rig.tick()
+    assert rig.robot.treadmill_speed_m_s == pytest.approx(before + 0.2)

@@ -125,7 +125,8 @@ class RobotLoop:
         """q1, q1', q2, q2', q3, tared force of this tick's reading."""
         self._amplifiers_on = False
         self._backend_time_s = 0.0
-        backend.set_treadmill_speed(self.applied["treadmill_speed_m_s"])
+        self._belt_m_s = self.applied["treadmill_speed_m_s"]  # as last written
+        backend.set_treadmill_speed(self._belt_m_s)
         backend.set_amplifiers_enabled(False)
         backend.command_voltages(0.0, 0.0)
 
@@ -277,8 +278,9 @@ class RobotLoop:
         return CommandResult(True)
 
     def change_params(self, change: RobotParamChange) -> None:
-        """Take a validated set: speed, landing target and treadmill now, the bias (and
-        the prosthesis's kappa and k_A) slewed."""
+        """Take a validated set: speed, landing target and treadmill now (the belt's
+        speed is written by the next tick), the bias (and the prosthesis's kappa and k_A)
+        slewed."""
         old = dict(self.target)
         new = params_as_dict(change.params, self.table)
         self.target = new
@@ -295,7 +297,6 @@ class RobotLoop:
             self.references = references
             if self.walk is not None:  # the phase carries on: no step in time
                 self.walk.references = references
-        self.backend.set_treadmill_speed(new["treadmill_speed_m_s"])
         if self.walk is not None:
             self.walk.set_force_peak(new["force_peak_N"])
         self.applied_changed = True
@@ -377,6 +378,10 @@ class RobotLoop:
             backend.command_voltages(u1_V, u2_V)
             if pros is not None:
                 pros.write(i_ankle_A, i_bowden_A)
+            belt_m_s = self.applied["treadmill_speed_m_s"]
+            if belt_m_s != self._belt_m_s:  # a new speed set between ticks goes out here
+                backend.set_treadmill_speed(belt_m_s)
+                self._belt_m_s = belt_m_s
             # then time passes up to the next deadline
             next_s = tick.t_s + self.period_s
             backend.advance(next_s - self._backend_time_s)
