@@ -27,7 +27,8 @@ from contract.states import RigState
 from identification.identify import identify_session
 from recordings.session_reader import Session
 from server.clock import Tick
-from server.rig_loop import RigLoop, RigSpec
+from server.rig_loop import RigLoop
+from server.rig_spec import RigSpec
 
 HEADING = "## 9. Identification experiments"
 PERIOD_S = 0.001

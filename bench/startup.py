@@ -273,7 +273,7 @@ def warm_heavy_modules(design_cache: Path) -> tuple[str, ...]:
         "import sys\n"
         "from pathlib import Path\n"
         "import biartic.commands.server, server.app, server.loop_process\n"
-        "from server.rig_loop import RigLoop, RigSpec\n"
+        "from server.rig_loop import RigLoop\nfrom server.rig_spec import RigSpec\n"
         f"RigLoop(RigSpec(design_cache=Path({str(design_cache)!r})), lambda event: None)\n"
         f"print(' '.join(sorted(m for m in {HEAVY_MODULES!r} if m in sys.modules)))\n"
     )

@@ -25,7 +25,7 @@ from bench.sections import write_section
 from bench.stats import Percentiles
 from contract.states import RigState
 from server.clock import SimulatedClock
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.testrobot.robot_loop import RobotLoop
 from server.testrobot.robot_params import RobotParams, prepare_robot_change
 

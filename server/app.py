@@ -53,7 +53,7 @@ from server.params import (
     decode_update,
     describe,
 )
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.rig_type import applied_names
 from server.rig_types import rig_type
 from server.telemetry_pump import TelemetryPump

@@ -16,7 +16,8 @@ from drivers.interfaces import AnkleProsthesisParams, BowdenActuatorParams
 from server.description import describe_rig
 from server.loop_body import ReadyReport
 from server.params import PARAM_TABLE, ControlParams
-from server.rig_loop import COMMANDS, RigLoop, RigSpec, prepare_change
+from server.rig_loop import COMMANDS, RigLoop, prepare_change
+from server.rig_spec import RigSpec
 from server.rig_type import RigType
 
 

@@ -29,7 +29,7 @@ from drivers.interfaces import BusCounts
 from server.clock import deadline_ticks
 from server.loop_body import LoopBody
 from server.realtime import DeadlineClock, RealtimeSetup, configure_realtime
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.rig_type import applied_names
 from server.rig_types import rig_type
 from server.telemetry_ring import (

@@ -41,7 +41,7 @@ from drivers.backends import (
     load_device_params,
 )
 from server.params import ParamUpdateError, apply_update
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.rig_type import RigType
 from server.rig_types import RIG_TYPES, rig_type
 from server.safety import SafetyLimits

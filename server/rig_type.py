@@ -22,7 +22,7 @@ from server.loop_body import LoopBody, ReadyReport
 from server.params import ParamTable
 
 if TYPE_CHECKING:
-    from server.rig_loop import RigSpec
+    from server.rig_spec import RigSpec
 
 
 @dataclass(frozen=True, slots=True)

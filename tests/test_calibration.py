@@ -34,7 +34,8 @@ from server.calibration import (
     pose_offset_rad,
 )
 from server.clock import Tick
-from server.rig_loop import RigLoop, RigSpec
+from server.rig_loop import RigLoop
+from server.rig_spec import RigSpec
 from server.sensing import SensorFrame
 
 PERIOD_S = 0.001

@@ -21,7 +21,8 @@ from drivers.calibration_file import CalibrationFile
 from drivers.can.backend import CanBackend
 from drivers.can.devices import CanImu
 from server.clock import Tick
-from server.rig_loop import NOT_CALIBRATED, RigLoop, RigSpec
+from server.rig_loop import NOT_CALIBRATED, RigLoop
+from server.rig_spec import RigSpec
 from tests.can_wire import EmulatedCanRig, register_wire, wire_config
 from tests.process_helpers import wait_until
 

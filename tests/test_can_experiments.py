@@ -22,7 +22,8 @@ from identification.identify import identify_session
 from recordings.session_reader import Session
 from server.calibration import CalibrationLimits
 from server.clock import Tick
-from server.rig_loop import RigLoop, RigSpec
+from server.rig_loop import RigLoop
+from server.rig_spec import RigSpec
 from server.safety import SafetyLimits
 from tests.can_wire import EmulatedCanRig, register_wire, wire_config
 

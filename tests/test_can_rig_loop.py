@@ -24,7 +24,8 @@ from drivers.can.emulator.drive_states import DriveState
 from drivers.can.emulator.node_faults import NodeFault
 from server.clock import Tick
 from server.rig_config import RigConfigError, load_rig_config
-from server.rig_loop import RigLoop, RigSpec
+from server.rig_loop import RigLoop
+from server.rig_spec import RigSpec
 from server.safety import SafetyLimits
 from server.stack import ControlStack
 from tests.can_wire import EXAMPLE, EmulatedCanRig, register_wire, wire_config

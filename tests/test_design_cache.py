@@ -26,7 +26,8 @@ from server.control.design_cache import (
     encode_design,
 )
 from server.control.sea_model import SeaModel
-from server.rig_loop import RigLoop, RigSpec
+from server.rig_loop import RigLoop
+from server.rig_spec import RigSpec
 from server.stack import ControllerKind, ControllerOptions, build_controllers
 
 MODELS = {
@@ -176,7 +177,7 @@ def test_a_warm_loop_process_imports_nothing_heavy(tmp_path: Path) -> None:
         "import sys\n"
         "from pathlib import Path\n"
         "from server.loop_process import run_loop_process\n"
-        "from server.rig_loop import RigLoop, RigSpec\n"
+        "from server.rig_loop import RigLoop\nfrom server.rig_spec import RigSpec\n"
         f"loop = RigLoop(RigSpec(design_cache=Path({str(tmp_path)!r})), lambda event: None)\n"
         "print(loop.designs.report()['ankle'])\n"
         f"print(sorted(m for m in sys.modules if m.split('.')[0] in {HEAVY!r}))\n"

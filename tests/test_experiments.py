@@ -28,7 +28,8 @@ from drivers.sim.backend import SimulatedBackend
 from server.clock import Tick
 from server.experiments.catalogue import EXPERIMENTS
 from server.normative import normative_curves
-from server.rig_loop import RigLoop, RigSpec, bring_up
+from server.rig_loop import RigLoop, bring_up
+from server.rig_spec import RigSpec
 
 PERIOD_S = 0.001
 

@@ -25,7 +25,8 @@ from identification.device_file import DATA_SHEET, Entry, Table, write_device_fi
 from identification.identify import device_tables, identify_session
 from recordings.session_reader import Session
 from server.clock import Tick
-from server.rig_loop import RigLoop, RigSpec
+from server.rig_loop import RigLoop
+from server.rig_spec import RigSpec
 from server.simulate import SimulationConfig, run_simulation
 
 MISMATCH = 0.2

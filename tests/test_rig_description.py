@@ -43,7 +43,7 @@ from server.params import (
     apply_update,
     describe,
 )
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.simulate import SIMULATION_RANGES, SimulationConfig, SimulationConfigError
 from tests.bus_helpers import free_port
 from tests.process_helpers import START_TIMEOUT_S, wait_until

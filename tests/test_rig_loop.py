@@ -17,7 +17,8 @@ from contract.states import FaultCode, RigState
 from drivers.sim.faults import InjectedFault
 from server.clock import Tick
 from server.params import ControlParams
-from server.rig_loop import RigLoop, RigSpec
+from server.rig_loop import RigLoop
+from server.rig_spec import RigSpec
 from server.safety import SafetyLimits
 
 PERIOD_S = 0.001

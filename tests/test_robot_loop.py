@@ -19,7 +19,7 @@ from contract.states import TESTROBOT_FAULT_CODES, EventKind, FaultCode, RigStat
 from contract.testrobot import RobotGeometry, RobotSample
 from drivers.sim.testrobot.backend import SimulatedTestRobot
 from server.clock import SimulatedClock, Tick
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.testrobot.robot_loop import NOT_HOMED, RobotLoop
 from server.testrobot.robot_params import RobotParams, prepare_robot_change
 from server.testrobot.settings import TestRobotSettings, TestRobotSettingsError

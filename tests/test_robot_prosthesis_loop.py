@@ -26,7 +26,7 @@ from contract.states import FaultCode, RigState
 from contract.testrobot import RobotSample
 from drivers.sim.testrobot.prosthesis_backend import SimulatedRobotWithProsthesis
 from server.clock import SimulatedClock, Tick
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.testrobot.prosthesis_run import ProsthesisRunConfig, run_prosthesis_on_robot
 from server.testrobot.rig_type import TESTROBOT_RIG_TYPE
 from server.testrobot.robot_loop import RobotLoop

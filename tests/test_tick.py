@@ -39,7 +39,8 @@ from drivers.interfaces import (
 from drivers.sim.backend import SimulatedBackend
 from server.clock import deadline_ticks
 from server.normative import normative_curves
-from server.rig_loop import RigLoop, RigSpec, bring_up
+from server.rig_loop import RigLoop, bring_up
+from server.rig_spec import RigSpec
 from server.safety import SafetyGate, SafetyLimits
 from server.sensing import SensorFrame
 

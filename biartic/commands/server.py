@@ -27,7 +27,7 @@ from contract.bus import DEFAULT_ENDPOINT, check_rig_name
 from drivers.backends import load_device_params
 from server.app import ControlServer, LoopProcessError, ServerOptions
 from server.rig_config import RigConfigError, load_rig_config
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 
 
 def register(subparsers: Subparsers) -> None:

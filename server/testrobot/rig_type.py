@@ -20,7 +20,7 @@ from drivers.backends import ProsthesisOnRobotParams
 from drivers.interfaces import ProsthesisFoot
 from server.description import describe_rig
 from server.loop_body import ReadyReport
-from server.rig_loop import RigSpec
+from server.rig_spec import RigSpec
 from server.rig_type import RigType
 from server.testrobot.robot_loop import COMMANDS, RobotLoop
 from server.testrobot.robot_params import (
