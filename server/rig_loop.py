@@ -17,7 +17,7 @@ that raises counts as a fault too. State changes between ticks (E-STOP, the dead
 write nothing themselves: the next tick writes zero. `RigLoop` knows nothing of
 processes or the bus: the loop process (server/loop_process.py) feeds it messages and
 ticks, and tests can drive it directly. It reaches the hardware only through a
-`RigBackend` (drivers/interfaces.py), chosen by `drivers.backends.open_backend`.
+`RigBackend` (drivers/interfaces/), chosen by `drivers.backends.open_backend`.
 Dataflow position: the body of the real-time loop.
 """
 
