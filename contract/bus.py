@@ -91,6 +91,17 @@ class RigKeys:
         return self._key("replay")
 
     @property
+    def security(self) -> str:
+        """Security events (contract.access.SecurityEvent): refusals, wrong PINs."""
+        return self._key("security")
+
+    @property
+    def estop(self) -> str:
+        """Queryable: E-STOP with any payload. Its own key, so that access control can
+        open it to every authenticated client while `command` stays the operators'."""
+        return self._key("estop")
+
+    @property
     def alive(self) -> str:
         """The server's liveliness token."""
         return self._key("alive")
