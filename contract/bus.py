@@ -11,8 +11,11 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import zenoh
+
+from contract.bus_files import BusConfigError, check_endpoint_stays_safe, load_zenoh_config_file
 
 DEFAULT_RIG = "demo"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -147,8 +150,22 @@ def zenoh_config_json(
     }
 
 
-def zenoh_config(listen: list[str] | None = None, connect: list[str] | None = None) -> zenoh.Config:
-    """A zenoh.Config built from `zenoh_config_json`."""
+def zenoh_config(
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    config_file: Path | None = None,
+) -> zenoh.Config:
+    """A zenoh.Config built from `zenoh_config_json`, or the lab's file as it is
+    (contract/bus_files.py: `--zenoh-config`). Clear text stays on loopback either way."""
+    if config_file is not None:
+        if listen or connect:
+            raise BusConfigError(
+                f"endpoints {[*(listen or []), *(connect or [])]} and {config_file}: give the "
+                "endpoints in the Zenoh configuration file or on the command line, not both"
+            )
+        return load_zenoh_config_file(config_file)
+    for endpoint in [*(listen or []), *(connect or [])]:
+        check_endpoint_stays_safe(endpoint)
     config = zenoh.Config()
     for key, value in zenoh_config_json(listen, connect).items():
         config.insert_json5(key, json.dumps(value))

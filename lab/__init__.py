@@ -1,0 +1,1 @@
+"""A lab network: its certificates, the router and its access control, `biartic lab init`."""
