@@ -1,5 +1,5 @@
 """The `biartic` command line: `design`, `simulate`, `report`, `server`, `console`, `up`,
-`record`, `recover`, `replay`, `schema`, `emulate` and `identify`.
+`record`, `recover`, `replay`, `schema`, `emulate`, `identify`, `router` and `lab`.
 
 Dataflow position: the outermost entry point; each subcommand lives in
 `biartic.commands` and returns the process's exit status. Argument errors exit with
@@ -20,7 +20,7 @@ Command = Callable[[argparse.Namespace], int]
 
 COMMANDS = (
     "design", "simulate", "report", "server", "console", "up", "record", "recover", "replay",
-    "schema", "emulate", "identify",
+    "schema", "emulate", "identify", "router", "lab",
 )  # fmt: skip
 """Each lives in biartic.commands.<name> and has `register(subparsers)`."""
 

@@ -86,6 +86,14 @@ _FIELDS = {
 }
 
 
+def local_router_config(listen: tuple[str, ...] = ()) -> RouterConfig:
+    """The router without a file: clear text, so loopback only (contract/bus_files.py)."""
+    endpoints = listen or (DEFAULT_ENDPOINT,)
+    for endpoint in endpoints:
+        check_endpoint_stays_safe(endpoint)
+    return RouterConfig(listen=endpoints)
+
+
 def load_router_config(path: Path, listen: tuple[str, ...] = ()) -> RouterConfig:
     """ROUTER.toml, checked; `listen` (from the command line) replaces the file's."""
     try:
