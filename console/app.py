@@ -23,30 +23,40 @@ throttle that keeps only the latest message, so the E-STOP button lives in a pan
 its own (its own throttle), the command palette's hotkey (Escape) is sent unthrottled,
 and the console retries the server's estop until the server reports `estop`, showing
 "E-STOP requested" meanwhile.
+
+On a lab network (console/https_proxy.py) the page is served over HTTPS by a proxy in
+front of viser, which then listens on 127.0.0.1 only; beyond loopback without a
+certificate the console refuses to start. The PIN box, its attempt limit, the unlock
+tokens that survive a reload and the security events are console/unlock.py's.
 Dataflow position: the console process, between the bus and the browsers.
 """
 
 from __future__ import annotations
 
-import hmac
+import ssl
 import tempfile
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import viser
 
+from console.https_proxy import ConsoleProxy, TlsFiles, cookie_name, serving, tls_context
 from console.identify_panel import ExperimentWatch, IdentifyPanel, IdentifyView
 from console.leg_scene import LegScene, side_view
 from console.operator_controls import OperatorControls
+from console.pin_guard import PinGuard
 from console.plots import Plots
 from console.replay_panel import ReplayPanel
 from console.rig_client import RigClient
 from console.rig_list import LiveRigs, RigPicker, rig_choices
 from console.robot_scene import RobotScene
 from console.status_view import details_markdown, events_markdown, status_html, status_view
+from console.unlock import OperatorUnlock
+from console.unlock_tokens import DEFAULT_LIFETIME_S, UnlockTokens
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 from contract.description import RIG_TYPE as BYPASS
 from contract.description import RigDescription
@@ -55,6 +65,8 @@ from contract.testrobot import RIG_TYPE as TESTROBOT
 from contract.testrobot import RobotGeometry, RobotSample, robot_plot_groups
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
+"""The console's own addresses, where every browser is an operator; any other address,
+127.0.0.2 too, asks for the PIN (https_proxy.is_loopback says where HTTPS is needed)."""
 _SCENE_PERIOD_S = 1.0 / 25.0
 _RECORDER_STALE_S = 2.0
 """No recorder status for this long: no recorder is running for this rig."""
@@ -73,6 +85,12 @@ class ConsoleOptions:
     operator_pin: str | None = None
     window_s: float = 5.0
     console_id: str = field(default_factory=lambda: f"console-{uuid.uuid4().hex[:8]}")
+    tls: TlsFiles | None = None
+    tls_asked: bool = False
+    """The certificate was named on the command line: HTTPS on loopback too."""
+    insecure_http: bool = False
+    """Beyond loopback without a certificate: serve the PIN in clear text anyway."""
+    unlock_token_lifetime_s: float = DEFAULT_LIFETIME_S
 
     @property
     def local_only(self) -> bool:
@@ -91,11 +109,28 @@ class Operator:
 
 
 class Console:
-    def __init__(self, options: ConsoleOptions) -> None:
+    def __init__(
+        self, options: ConsoleOptions, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        """ConsoleServingError (before anything starts) when the page cannot be served as
+        asked; `clock` times the PIN's waits and the unlock tokens."""
         self.options = options
+        self.serving = serving(
+            options.host, options.tls, options.insecure_http, tls_asked=options.tls_asked
+        )
+        context = None if self.serving.tls is None else tls_context(self.serving.tls)
         self.rig = RigClient(options.rig, options.connect, options.console_id, options.window_s)
         self.live_rigs = LiveRigs(self.rig.session)
-        self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False)
+        proxied = self.serving.proxied
+        self.server = viser.ViserServer(
+            host="127.0.0.1" if proxied else options.host,
+            port=0 if proxied else options.port,
+            verbose=False,
+        )
+        self.tokens = UnlockTokens(options.unlock_token_lifetime_s, clock) if proxied else None
+        """Unlock tokens, behind the proxy only: its cookie carries them across a reload."""
+        self.proxy = None if self.tokens is None else self._start_proxy(self.tokens, context)
+        self.unlock = self._unlocker(clock)
         gui = self.server.gui
         gui.configure_theme(show_share_button=False, control_width="large")
         gui.main_panel.dock_right()
@@ -130,9 +165,42 @@ class Console:
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
+    def _start_proxy(self, tokens: UnlockTokens, context: ssl.SSLContext | None) -> ConsoleProxy:
+        """The page's HTTPS (or --insecure-http) proxy on the asked address, before viser."""
+        options = self.options
+        proxy = ConsoleProxy(
+            options.host, options.port, self.server.get_port(), context, tokens.redeem
+        )
+        try:
+            proxy.start()
+        except OSError:  # the address is taken or not this machine's: nothing stays open
+            self.server.stop()
+            self.live_rigs.close()
+            self.rig.close()
+            raise
+        return proxy
+
+    def _unlocker(self, clock: Callable[[], float]) -> OperatorUnlock | None:
+        """The PIN box's logic, for a console with a PIN."""
+        options = self.options
+        if options.operator_pin is None:
+            return None
+        proxy = self.proxy
+        return OperatorUnlock(
+            self.server,
+            PinGuard(options.operator_pin, clock),
+            self._grant,
+            self.rig.publish_security,
+            f"console/{options.console_id}",
+            tokens=self.tokens,
+            proxy_key=None if proxy is None else proxy.key,
+            cookie=None if proxy is None else cookie_name(proxy.port),
+        )
+
     @property
     def url(self) -> str:
-        return f"http://{self.options.host}:{self.options.port}"
+        port = self.options.port if self.proxy is None else self.proxy.port
+        return f"{self.serving.scheme}://{self.options.host}:{port}"
 
     # browsers ---------------------------------------------------------------------------
 
@@ -140,30 +208,14 @@ class Console:
         side_view(client)
         if self.options.local_only:
             self._grant(client)
-        elif self.options.operator_pin is None:
+        elif self.unlock is None:
             client.gui.add_markdown(
                 "**Observer.** This console has no operator PIN, so control is only "
                 "possible from a browser on the console's own machine.",
                 order=-10,
             )
         else:
-            self._ask_pin(client)
-
-    def _ask_pin(self, client: viser.ClientHandle) -> None:
-        pin = client.gui.add_text("Operator PIN", "", order=-10)
-        unlock = client.gui.add_button("Unlock controls", order=-9)
-
-        @unlock.on_click
-        def _(event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
-            expected = self.options.operator_pin or ""
-            if event.client_id != client.client_id:
-                return
-            if hmac.compare_digest(pin.value.encode(), expected.encode()):
-                pin.remove()
-                unlock.remove()
-                self._grant(client)
-            else:
-                client.add_notification("Wrong PIN", "The controls stay locked.", color="red")
+            self.unlock.on_connect(client)
 
     def _grant(self, client: viser.ClientHandle) -> None:
         operator = Operator(
@@ -343,7 +395,12 @@ class Console:
         self._stop.set()
 
     def close(self) -> None:
+        """Everything stops; every unlock token is revoked with the process."""
         self._stop.set()
+        if self.tokens is not None:
+            self.tokens.revoke_all()
+        if self.proxy is not None:
+            self.proxy.stop()
         self.server.stop()
         self.live_rigs.close()
         self.rig.close()

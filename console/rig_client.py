@@ -16,6 +16,8 @@ server), which a console draws as the contract's nominal rig.
 When `seq` goes backwards or jumps forward by more than the plot window (a replay's
 seek, a server's restart), the rolling window is cleared and the events after the new
 position are dropped, so the plots and the events show only the new position's.
+`publish_security` puts the console's own security events (wrong PINs, unlocks: console/
+unlock.py) on biartic/<rig>/security, for the server's log and the recorder.
 Every sample and event also goes to `capture` (console/experiment_capture.py), which
 keeps an identification experiment's, from its begin to its end, for the fit.
 The telemetry's shape is the rig type's (contract/rig_types.py): the client decodes it
@@ -40,6 +42,7 @@ import zenoh
 
 from console.experiment_capture import ExperimentCapture
 from console.plot_buffer import RollingColumns
+from contract.access import SecurityEvent
 from contract.bus import RigKeys, zenoh_config
 from contract.description import RIG_TYPE as BYPASS
 from contract.description import RigDescription
@@ -369,6 +372,16 @@ class RigClient:
             if reply.err is not None:
                 return False, reply.err.payload.to_bytes()
         return None
+
+    def publish_security(self, event: SecurityEvent) -> None:
+        """One security event on the followed rig's biartic/<rig>/security; a closing
+        session loses it (the console is going, and its browsers with it)."""
+        with self._lock:
+            key = self.keys.security
+        try:
+            self._session.put(key, msgspec.json.encode(event))
+        except zenoh.ZError:
+            return
 
     def params(self, update: dict[str, float] | None = None) -> ParamsAnswer:
         """Read (update None) or set parameters; the values are the server's afterwards."""

@@ -2,9 +2,14 @@
 
     biartic console [--rig NAME] [--config RIG.toml] [--connect ENDPOINT]...
                     [--host 127.0.0.1] [--port 8080] [--operator-pin PIN] [--window SECONDS]
+                    [--tls-certificate PEM --tls-key KEY] [--insecure-http]
 
 Bound to 127.0.0.1 by default, where every browser is an operator. On another interface
-observers can watch and only a browser that entered the operator PIN can control.
+observers can watch and only a browser that entered the operator PIN can control. Beyond
+loopback the page is served over HTTPS with the config's `[console] tls_certificate` and
+`tls_key` (or the flags'; named on the command line they ask for HTTPS on loopback too),
+and without a certificate the console refuses to start unless `--insecure-http` accepts a
+clear-text PIN (console/https_proxy.py).
 Dataflow position: entry point of the console process.
 """
 
@@ -16,11 +21,16 @@ import sys
 import threading
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from biartic.commands.arguments import Subparsers, finite_float
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+
+if TYPE_CHECKING:
+    from console.console_config import ConsoleConfig
+    from console.https_proxy import TlsFiles
 
 
 def register(subparsers: Subparsers) -> None:
@@ -40,6 +50,18 @@ def register(subparsers: Subparsers) -> None:
     parser.add_argument("--port", type=int, default=8080, help="port of the page (default 8080)")
     parser.add_argument("--operator-pin", help="PIN that unlocks the controls off 127.0.0.1")
     parser.add_argument(
+        "--tls-certificate",
+        type=Path,
+        metavar="PEM",
+        help="serve HTTPS with this certificate chain (also on loopback); with --tls-key",
+    )
+    parser.add_argument("--tls-key", type=Path, metavar="KEY", help="the certificate's key")
+    parser.add_argument(
+        "--insecure-http",
+        action="store_true",
+        help="beyond loopback without a certificate: serve the PIN in clear text anyway",
+    )
+    parser.add_argument(
         "--window",
         type=finite_float,
         default=5.0,
@@ -56,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
         ConsoleConfigError,
         load_console_config,
     )
+    from console.https_proxy import ConsoleServingError  # noqa: PLC0415
 
     try:
         config = ConsoleConfig() if args.config is None else load_console_config(args.config)
@@ -72,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--window {args.window:g} must be within [1, 60] s")
         if args.operator_pin is not None and len(args.operator_pin) < 4:
             raise ValueError("--operator-pin must have at least 4 characters")
+        tls, tls_asked = _tls_files(args, config)
     except ValueError as error:
         print(f"biartic console: error: {error}", file=sys.stderr)
         return 2
@@ -82,9 +106,16 @@ def run(args: argparse.Namespace) -> int:
         port=args.port,
         operator_pin=args.operator_pin,
         window_s=args.window,
+        tls=tls,
+        tls_asked=tls_asked,
+        insecure_http=args.insecure_http,
+        unlock_token_lifetime_s=config.unlock_token_lifetime_s,
     )
     try:
         console = Console(options)
+    except ConsoleServingError as error:
+        print(f"biartic console: error: {error}", file=sys.stderr)
+        return 2
     except (OSError, zenoh.ZError) as error:
         print(f"biartic console: error: {error}", file=sys.stderr)
         return 1
@@ -102,3 +133,23 @@ def run(args: argparse.Namespace) -> int:
     finally:
         console.close()
     return 0
+
+
+def _tls_files(args: argparse.Namespace, config: ConsoleConfig) -> tuple[TlsFiles | None, bool]:
+    """The certificate and key, and whether the command line named them (which asks for
+    HTTPS on loopback too); the flags win over the config. ValueError for half a pair."""
+    from console.https_proxy import TlsFiles  # noqa: PLC0415
+
+    if (args.tls_certificate is None) != (args.tls_key is None):
+        raise ValueError("--tls-certificate and --tls-key go together")
+    if args.tls_certificate is not None:
+        for flag, path in (
+            ("--tls-certificate", args.tls_certificate),
+            ("--tls-key", args.tls_key),
+        ):
+            if not path.is_file():
+                raise ValueError(f"{flag} {path} is not a file")
+        return TlsFiles(args.tls_certificate.resolve(), args.tls_key.resolve()), True
+    if config.tls_certificate is not None and config.tls_key is not None:
+        return TlsFiles(config.tls_certificate, config.tls_key), False
+    return None, False
