@@ -479,3 +479,14 @@ def test_a_browser_over_https_is_slowed_unlocked_and_kept_unlocked_for_the_token
         wait_until(lambda: kinds()[-1:] == ["token_expired"], what="the token_expired event")
         assert len(kinds()) == 6
         browser.close()
+
+
+def test_up_passes_the_certificate_to_its_console(certificates: CertificateFiles) -> None:
+    from biartic.cli import build_parser  # noqa: PLC0415
+    from biartic.commands.up import children  # noqa: PLC0415
+
+    flags = ["--tls-certificate", str(certificates.certificate), "--tls-key", str(certificates.key)]
+    args = build_parser("up").parse_args(["up", *flags])
+    (console,) = [argv for name, argv in children(args) if name == "console"]
+    assert console[console.index("--tls-certificate") + 1] == str(certificates.certificate)
+    assert console[console.index("--tls-key") + 1] == str(certificates.key)

@@ -48,6 +48,10 @@ def register(subparsers: Subparsers) -> None:
         "--record", action="store_true", help="also start the recorder (biartic record)"
     )
     parser.add_argument(
+        "--tls-certificate", type=Path, metavar="PEM", help="passed to the console: serve HTTPS"
+    )
+    parser.add_argument("--tls-key", type=Path, metavar="KEY", help="passed to the console")
+    parser.add_argument(
         "--out",
         default="sessions",
         metavar="DIR",
@@ -85,6 +89,10 @@ def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
         console = [python, "-m", "biartic", "console", "--rig", rig, "--port", str(args.port)]
         if args.config is not None:  # the operator PIN is the config's
             console += ["--config", str(args.config)]
+        tls = {"--tls-certificate": args.tls_certificate, "--tls-key": args.tls_key}
+        for flag, path in tls.items():
+            if path is not None:  # the console checks the pair
+                console += [flag, str(path.resolve())]
         plan.append(("console", [*console, "--connect", bus]))
     if args.record:
         recorder = [python, "-m", "biartic", "record", "--rig", rig, "--out", args.out]
@@ -118,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     processes: list[tuple[str, subprocess.Popen[bytes]]] = []
     source = f"from {args.config}" if args.config is not None else "simulated"
+    scheme = "http" if args.tls_certificate is None else "https"
     try:
         for name, argv in plan:
             # own process group: a terminal's Ctrl-C reaches `up`, which stops each in order
@@ -126,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
             f"biartic up: rig {rig!r} ({source}) on {args.endpoint}\n"
             f"  telemetry  biartic/{rig}/telemetry   status  biartic/{rig}/status\n"
             f"  commands   biartic/{rig}/command     params  biartic/{rig}/params\n"
-            f"  console    {'off (--headless)' if args.headless else f'http://127.0.0.1:{args.port}'}\n"
+            f"  console    {'off (--headless)' if args.headless else f'{scheme}://127.0.0.1:{args.port}'}\n"
             f"  recorder   {f'sessions to {args.out}/' if args.record else 'off (--record)'}\n"
             "  Ctrl-C stops everything.",
             file=sys.stderr,
