@@ -8,11 +8,15 @@ One channel per bus key of the rig, the topic being the key itself:
 | `biartic/<rig>/status` | `biartic.Status` | status received | `seq` x 1 ms in ns |
 | `biartic/<rig>/events` | `biartic.Event` | event | `t_s` in ns |
 | `biartic/<rig>/params` | `biartic.ParamSet` | parameter set (\*) | its `seq` x 1 ms in ns |
+| `biartic/<rig>/security` | `biartic.SecurityEvent` | security event (\*\*\*) | newest `t_s` |
 
 (\*) at the start of the session and after each parameter change.
 (\*\*) the rig type's telemetry sample (contract/rig_types.py): `biartic.TelemetrySample`
 for the bypass rig, `biartic.RobotSample` for the test robot. The schema's name says how
 the telemetry decodes; a reader that knows no sample of that name refuses the file.
+(\*\*\*) `contract.access.SecurityEvent`: a wrong operator PIN at a console, an unlock, a
+request the router refused. It carries no tick, so it is logged at the tick of the newest
+sample written before it; its own `t_ns` is the wall clock where it happened.
 
 Log times are the rig's tick time (ticks since the loop started x 1 ms), so every
 channel shares one time axis; publish times are the recorder's wall clock
@@ -44,6 +48,7 @@ from typing import Any, Protocol
 
 import msgspec
 
+from contract.access import SecurityEvent
 from contract.messages import Event, ParamInfo, Status, TelemetrySample
 from contract.rig_types import DEFAULT_RIG_TYPE, SAMPLE_TYPES, rig_type_name, sample_type
 from contract.schemas import json_schema as contract_schema
@@ -74,6 +79,7 @@ CHANNELS: dict[str, type[msgspec.Struct]] = {
     "status": Status,
     "events": Event,
     "params": ParamSet,
+    "security": SecurityEvent,
 }
 """The leaf of each topic (biartic/<rig>/<leaf>) and the declaration of its messages, for
 the bypass rig; `channels(rig_type)` for any rig type."""

@@ -1,8 +1,8 @@
 """The recorder: a bus client of one rig that writes its sessions to MCAP files.
 
-Zenoh callbacks only queue what arrives (telemetry_batch, status, events); one writer
-thread takes it from the queue, decides where sessions begin and end, and writes them
-(recordings/session_writer.py), so no callback ever waits for the disk. A session
+Zenoh callbacks only queue what arrives (telemetry_batch, status, events, security); one
+writer thread takes it from the queue, decides where sessions begin and end, and writes
+them (recordings/session_writer.py), so no callback ever waits for the disk. A session
 starts at the tick of the `running` (or `experiment`, or the test robot's `homing`) state
 event and ends at the tick of the next `idle`, `estop` or `fault` one (the stop's
 ramp-down is in it); the ticks that arrive before the event that opens the session are
@@ -41,6 +41,7 @@ from pathlib import Path
 import msgspec
 import zenoh
 
+from contract.access import SecurityEvent
 from contract.bus import (
     ANY_LOOPBACK_PORT,
     SERVER_VERSION,
@@ -148,6 +149,7 @@ class Recorder:
             s.declare_subscriber(keys.telemetry_batch, self._queued("telemetry")),
             s.declare_subscriber(keys.status, self._queued("status")),
             s.declare_subscriber(keys.events, self._queued("event")),
+            s.declare_subscriber(keys.security, self._queued("security")),
         ]
         self._subscribers.append(s.liveliness().declare_subscriber(keys.alive, self._on_alive))
         self._queryable = s.declare_queryable(keys.recorder, self._on_query)
@@ -201,6 +203,8 @@ class Recorder:
                 self._on_status(msgspec.json.decode(payload, type=Status))
             elif kind == "gone":
                 self._on_server_gone()
+            elif kind == "security":
+                self._on_security(msgspec.json.decode(payload, type=SecurityEvent))
             else:
                 self._on_event(msgspec.json.decode(payload, type=Event))
         except (msgspec.DecodeError, msgspec.ValidationError):
@@ -277,6 +281,11 @@ class Recorder:
                     self._close(session.ended)
         elif opens:
             self._start(event.seq, "auto")
+
+    def _on_security(self, event: SecurityEvent) -> None:
+        """Into the open session; between sessions the server's log has it."""
+        if self._open is not None:
+            self._open.writer.add_security(event)
 
     def _on_server_gone(self) -> None:
         """The server's token went: end the session, and forget that server's ticks (a

@@ -36,6 +36,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader
 
+from contract.access import SecurityEvent
 from contract.messages import Event, Status
 from contract.rig_types import DEFAULT_RIG_TYPE, UnknownRigTypeError, decode_samples
 from recordings.format import (
@@ -70,6 +71,8 @@ class Session:
     statuses: list[Status] = field(default_factory=list)
     events: list[Event] = field(default_factory=list)
     params: list[ParamSet] = field(default_factory=list)
+    security: list[SecurityEvent] = field(default_factory=list)
+    """Wrong PINs, unlocks, refusals while the session was open (older files: none)."""
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     """The newest record of each name."""
     design: dict[str, object] | None = None
@@ -224,6 +227,8 @@ def _add_message(session: Session, channels: dict[int, str], record: Message, pa
             session.statuses.append(msgspec.json.decode(record.data, type=Status))
         elif leaf == "events":
             session.events.append(msgspec.json.decode(record.data, type=Event))
+        elif leaf == "security":
+            session.security.append(msgspec.json.decode(record.data, type=SecurityEvent))
         else:
             session.params.append(msgspec.json.decode(record.data, type=ParamSet))
     except (msgspec.DecodeError, msgspec.ValidationError) as error:

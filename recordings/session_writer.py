@@ -24,6 +24,7 @@ from typing import IO
 import msgspec
 from mcap.writer import CompressionType, Writer
 
+from contract.access import SecurityEvent
 from contract.messages import Event, Status
 from contract.rig_types import DEFAULT_RIG_TYPE, rig_type_name, sample_type
 from recordings.format import (
@@ -161,6 +162,10 @@ class SessionWriter:
 
     def add_params(self, params: ParamSet, period_s: float = 0.001) -> None:
         self._add("params", tick_ns(params.seq * period_s), params)
+
+    def add_security(self, event: SecurityEvent) -> None:
+        """At the newest tick written: a security event has no tick of its own."""
+        self._add("security", tick_ns(self.last_t_s), event)
 
     def set_notes(self, notes: str) -> None:
         self._writer.add_metadata(NOTES_METADATA, {"notes": notes})
