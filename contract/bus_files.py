@@ -101,3 +101,42 @@ def _endpoints(config: zenoh.Config, field: str) -> list[str]:
     if isinstance(value, list):
         return [e for e in value if isinstance(e, str)]
     return []
+
+
+def rig_bus_file(rig_toml: Path) -> Path | None:
+    """The `[bus] zenoh_config` of a rig's TOML (relative to it), checked; None without."""
+    import tomllib  # noqa: PLC0415 (only rig files have a [bus])
+
+    try:
+        document = tomllib.loads(rig_toml.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as error:
+        raise BusConfigError(f"{rig_toml}: {error}") from error
+    section = document.get("bus")
+    if section is None:
+        return None
+    if not isinstance(section, dict):
+        raise BusConfigError(f"{rig_toml}: bus: must be a table")
+    extra = sorted(set(section) - {"zenoh_config"})
+    if extra:
+        raise BusConfigError(f"{rig_toml}: bus.{extra[0]}: unknown field (known: zenoh_config)")
+    value = section.get("zenoh_config")
+    if not isinstance(value, str) or not value:
+        raise BusConfigError(f"{rig_toml}: bus.zenoh_config: a path relative to this file")
+    path = (rig_toml.parent / value).resolve()
+    if not path.is_file():
+        raise BusConfigError(f"{rig_toml}: bus.zenoh_config: {path}: no such file")
+    return path
+
+
+def local_endpoint(config_file: Path) -> str:
+    """The loopback endpoint a server with this configuration listens on: where the
+    console and the recorder on the same machine connect (`biartic up`)."""
+    config = load_zenoh_config_file(config_file)
+    for endpoint in _endpoints(config, "listen/endpoints"):
+        protocol, host = endpoint_host(endpoint)
+        if protocol == "tcp" and is_loopback_host(host) and not endpoint.endswith(":0"):
+            return endpoint
+    raise BusConfigError(
+        f"{config_file}: listen/endpoints has no tcp loopback endpoint with a port: the "
+        "console and the recorder on this machine connect there (e.g. tcp/127.0.0.1:7447)"
+    )

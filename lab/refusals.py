@@ -33,9 +33,11 @@ _INTERFACE = re.compile(r"Interface\(([^)]*)\)")
 _TLS_REFUSALS = (
     "peer sent no certificates",
     "UnknownIssuer",
+    "UnknownCA",
     "BadCertificate",
     "CertificateRequired",
 )
+"""What the TLS link's warnings say when a client holds no certificate of this lab."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,10 +72,9 @@ class RefusalReader:
         """Take one log line; True when it was the access control's (not for the log)."""
         plain = _ANSI.sub("", text)
         if "access_control" not in plain:
-            if any(marker in plain for marker in _TLS_REFUSALS) and "tls" in plain.lower():
-                self._tell(
-                    Refusal("a client without a valid lab certificate", "connect", ""), plain
-                )
+            reason = next((m for m in _TLS_REFUSALS if m in plain), None)
+            if reason is not None and "tls" in plain.lower():
+                self._tell(Refusal("a client without a valid lab certificate", reason, ""))
                 return False  # a warning worth keeping in the log too
             return False
         decision = _DECISION.search(plain)
@@ -89,12 +90,11 @@ class RefusalReader:
                 self._who.pop(next(iter(self._who)))
         if decision["verdict"] == "unauthorized":
             who = self._who.get(zid, f"Zenoh id {zid}")
-            self._tell(
-                Refusal(who, f"{decision['action']} ({decision['flow']})", decision["key"]), plain
-            )
+            action = f"{decision['action']} ({decision['flow']})"
+            self._tell(Refusal(who, action, decision["key"]))
         return True
 
-    def _tell(self, refusal: Refusal, text: str) -> None:
+    def _tell(self, refusal: Refusal) -> None:
         self.refusals += 1
         slot = (refusal.client, refusal.action, refusal.key)
         now = self._clock_s()
@@ -107,7 +107,11 @@ class RefusalReader:
         self._last_s[slot] = now
         held = self._held.pop(slot, 0)
         more = f" ({held} more like it held back)" if held else ""
-        what = f"{refusal.action} on {refusal.key}" if refusal.key else "a TLS link"
+        what = (
+            f"{refusal.action} on {refusal.key}"
+            if refusal.key
+            else f"a TLS link ({refusal.action})"
+        )
         event = SecurityEvent(
             kind="refused",
             source="router",

@@ -87,8 +87,7 @@ class Router:
     def _publish(self, rig: str | None, event: SecurityEvent) -> None:
         rigs = [rig] if rig is not None and _is_rig(rig) else self._every_rig()
         payload = self._encode(event)
-        output = self._tap.output if self._tap is not None else 1
-        os.write(output, f"biartic router: {event.detail}\n".encode())
+        print(f"biartic router: {event.detail}", file=sys.stderr, flush=True)
         session = self._session  # None while the router is still opening
         if session is None:
             return

@@ -82,6 +82,8 @@ class RecorderOptions:
     connect: tuple[str, ...]
     continuous: bool = False
     armed: bool = True
+    zenoh_config_file: Path | None = None
+    """A lab's Zenoh configuration (a recorder elsewhere) instead of `connect`."""
 
 
 @dataclass(slots=True)
@@ -142,7 +144,9 @@ class Recorder:
         """The open session's writer, or the last one's (its counts stay after closing)."""
         # a listener of its own lets the consoles reach it (contract.bus.ANY_LOOPBACK_PORT)
         self._session = zenoh.open(
-            zenoh_config(listen=[ANY_LOOPBACK_PORT], connect=list(options.connect))
+            zenoh_config(config_file=options.zenoh_config_file)
+            if options.zenoh_config_file is not None
+            else zenoh_config(listen=[ANY_LOOPBACK_PORT], connect=list(options.connect))
         )
         keys, s = self.keys, self._session
         self._subscribers = [

@@ -22,11 +22,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
+from pathlib import Path
 from types import FrameType
 
 import msgspec
 import zenoh
 
+from contract.access import SecurityEvent
 from contract.bus import DEFAULT_ENDPOINT, SERVER_VERSION, RigKeys, zenoh_config
 from contract.design import ControllerDesign
 from contract.messages import ErrorReply, Event, ParamsError, Reply, Status
@@ -68,6 +70,7 @@ from server.telemetry_ring import (
 _CALIBRATED = {True: "yes", False: "no", None: "not needed"}
 _REPLY_TIMEOUT_S = 2.0
 _STATUS_PERIOD_S = 0.5
+_ESTOP = b'{"command": "estop"}'
 _CONSOLE_CURRENT_S = 2.0
 """Without a deadman, a console counts as present for this long after its heartbeat."""
 
@@ -77,6 +80,8 @@ class ServerOptions:
     spec: RigSpec = field(default_factory=RigSpec)
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     connect: tuple[str, ...] = ()
+    zenoh_config_file: Path | None = None
+    """The lab's Zenoh configuration (contract/bus_files.py) instead of the endpoints."""
 
 
 class LoopProcessError(RuntimeError):
@@ -114,6 +119,9 @@ class _Pending:
 
 
 class ControlServer:
+    security_events = 0
+    """Security events (refusals, wrong PINs) this server has logged."""
+
     def __init__(self, options: ServerOptions) -> None:
         self.options = options
         self.spec = options.spec
@@ -180,7 +188,11 @@ class ControlServer:
         try:
             # the session first: a busy endpoint fails in a second, not after the loop is up
             self._session = zenoh.open(
-                zenoh_config(list(self.options.listen), list(self.options.connect))
+                zenoh_config(
+                    list(self.options.listen),
+                    list(self.options.connect),
+                    self.options.zenoh_config_file,
+                )
             )
             self._start_loop()
             self._serve()
@@ -261,6 +273,8 @@ class ControlServer:
         )
         params = session.declare_queryable(keys.params, self._on_params_query)
         command = session.declare_queryable(keys.command, self._on_command_query)
+        estop = session.declare_queryable(keys.estop, self._on_estop_query)
+        security = session.declare_subscriber(keys.security, self._on_security)
         design = session.declare_queryable(keys.design, self._on_design_query)
         description = session.declare_queryable(keys.description, self._on_description_query)
         heartbeats = session.declare_subscriber(keys.heartbeats, self._on_heartbeat)
@@ -291,6 +305,8 @@ class ControlServer:
         self._alive = alive  # withdrawn last, after the final telemetry (`_shutdown`)
         params.undeclare()  # type: ignore[no-untyped-call]
         command.undeclare()  # type: ignore[no-untyped-call]
+        estop.undeclare()  # type: ignore[no-untyped-call]
+        security.undeclare()  # type: ignore[no-untyped-call]
         design.undeclare()  # type: ignore[no-untyped-call]
         description.undeclare()  # type: ignore[no-untyped-call]
         heartbeats.undeclare()  # type: ignore[no-untyped-call]
@@ -411,6 +427,32 @@ class ControlServer:
     def _answer_command(self, query: zenoh.Query) -> None:
         reply = self._command(_payload(query), _who(query), str(query.key_expr))
         query.reply(self.keys.command, msgspec.json.encode(reply))
+
+    def _on_estop_query(self, query: zenoh.Query) -> None:
+        """E-STOP on its own key (any payload): open to observers too on a lab network."""
+        answer(query, self._answer_estop, self._estop_failed, "biartic server")
+
+    def _answer_estop(self, query: zenoh.Query) -> None:
+        reply = self._command(_ESTOP, _who(query), self.keys.command)
+        query.reply(self.keys.estop, msgspec.json.encode(reply))
+
+    def _estop_failed(self, query: zenoh.Query, why: str) -> None:
+        self._ring.request(ESTOP_REQUESTS)  # whatever went wrong, the loop stops
+        reply = Reply(ok=False, state=self.state, error=why)
+        query.reply(self.keys.estop, msgspec.json.encode(reply))
+
+    def _on_security(self, sample: zenoh.Sample) -> None:
+        """Who was refused, at the router or at a console: into this server's log."""
+        try:
+            event = msgspec.json.decode(sample.payload.to_bytes(), type=SecurityEvent)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        self.security_events += 1
+        print(
+            f"biartic server: security: {event.kind} ({event.source}): {event.detail}",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def _command_failed(self, query: zenoh.Query, why: str) -> None:
         reply = Reply(ok=False, state=self.state, error=why)

@@ -13,6 +13,8 @@
     mismatch = 0.0
     [devices]                # a lab's own device parameters instead of the nominal ones
     params = "device-params.toml"   # relative to this file (drivers/params/device_params_file.py)
+    [bus]                    # on a lab network: the server's Zenoh configuration
+    zenoh_config = "rig.json5"      # (`biartic lab init`; contract/bus_files.py)
     [console]                # read by `biartic console --config` (the operator PIN)
     operator_pin = "4711"
     [can.master]             # the CAN rig, for drivers = "can": drivers/can/config.py,
@@ -46,8 +48,9 @@ from server.rig_type import RigType
 from server.rig_types import RIG_TYPES, rig_type
 from server.safety import SafetyLimits
 
-_SECTIONS = {"rig", "params", "safety", "sim", "devices", "console", "can"}
-"""`[console]` (the operator PIN) is the console's to read: console/console_config.py."""
+_SECTIONS = {"rig", "params", "safety", "sim", "devices", "console", "can", "bus"}
+"""`[console]` (the operator PIN) is the console's to read: console/console_config.py;
+`[bus]` (the lab's Zenoh configuration) the bus's: contract/bus_files.py."""
 
 
 class RigConfigError(ValueError):

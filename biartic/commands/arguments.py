@@ -53,3 +53,14 @@ def add_device_params_argument(parser: argparse.ArgumentParser, instead_of: str)
         help="device parameters to design the controllers from (a file of biartic identify) "
         f"instead of {instead_of}",
     )
+
+
+def add_zenoh_config_argument(parser: argparse.ArgumentParser, instead_of: str) -> None:
+    """`--zenoh-config FILE`: a lab's Zenoh configuration (`biartic lab init` writes
+    operator.json5, observer.json5, rig.json5), used as it is, instead of `instead_of`."""
+    parser.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE.json5",
+        help=f"a Zenoh configuration file (biartic lab init) instead of {instead_of}",
+    )

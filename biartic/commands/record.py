@@ -1,7 +1,7 @@
 """`biartic record`: the recorder of one rig, writing its sessions to MCAP files.
 
     biartic record [--rig NAME] [--out DIR] [--connect ENDPOINT]... [--continuous]
-                   [--not-armed]
+                   [--not-armed] [--zenoh-config FILE.json5]
 
 One file per session (from `start` to its stop or E-STOP; the test robot's homing is a
 session too), of the rig's type (its status says it), or one for the whole run with
@@ -20,7 +20,7 @@ from types import FrameType
 
 import zenoh
 
-from biartic.commands.arguments import Subparsers
+from biartic.commands.arguments import Subparsers, add_zenoh_config_argument
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 
 DEFAULT_DIRECTORY = Path("sessions")
@@ -40,6 +40,7 @@ def register(subparsers: Subparsers) -> None:
         "--connect", action="append", metavar="ENDPOINT",
         help=f"Zenoh endpoint of the server or a router (default {DEFAULT_ENDPOINT}); repeatable",
     )  # fmt: skip
+    add_zenoh_config_argument(parser, "--connect")
     parser.add_argument(
         "--continuous", action="store_true", help="one file for the whole run, not per session"
     )
@@ -65,10 +66,15 @@ def run(args: argparse.Namespace) -> int:
         connect=tuple(args.connect or (DEFAULT_ENDPOINT,)),
         continuous=args.continuous,
         armed=not args.not_armed,
+        zenoh_config_file=args.zenoh_config,
     )
+    if args.zenoh_config is not None and args.connect:
+        print("biartic record: error: --connect and --zenoh-config: the file names the "
+              "endpoints", file=sys.stderr)  # fmt: skip
+        return 2
     try:
         recorder = Recorder(options)
-    except zenoh.ZError as error:
+    except (zenoh.ZError, ValueError) as error:  # BusConfigError names the file
         print(f"biartic record: error: {error}", file=sys.stderr)
         return 1
 

@@ -1,13 +1,17 @@
 """`biartic server`: the control server of one rig on the bus (server/app.py).
 
     biartic server [--sim | --config RIG.toml] [--rig NAME] [--listen ENDPOINT]...
-                   [--connect ENDPOINT]... [--deadman SECONDS] [--stall-limit SECONDS]
+                   [--connect ENDPOINT]... [--zenoh-config FILE.json5]
+                   [--deadman SECONDS] [--stall-limit SECONDS]
                    [--no-realtime]
                    [--design-cache DIR] [--device-params FILE]
 
 The default is the embedded one: the simulated rig, Zenoh in peer mode listening on
-tcp/127.0.0.1:7447, no router. `--device-params` names a lab's own device-parameter
-file (drivers/params/device_params_file.py) in place of the config's `[devices] params`.
+tcp/127.0.0.1:7447, no router. On a lab network the Zenoh configuration is a file
+(`--zenoh-config`, or the config's `[bus] zenoh_config`; `biartic lab init` writes it):
+loopback for the console and recorder beside it, TLS to the lab's router.
+`--device-params` names a lab's own device-parameter file
+(drivers/params/device_params_file.py) in place of the config's `[devices] params`.
 A config or device-parameter file's errors name the file and the field and exit with
 status 2. Dataflow position: entry point of the server process.
 """
@@ -22,8 +26,14 @@ from pathlib import Path
 
 import zenoh
 
-from biartic.commands.arguments import Subparsers, add_device_params_argument, finite_float
+from biartic.commands.arguments import (
+    Subparsers,
+    add_device_params_argument,
+    add_zenoh_config_argument,
+    finite_float,
+)
 from contract.bus import DEFAULT_ENDPOINT, check_rig_name
+from contract.bus_files import check_endpoint_stays_safe, load_zenoh_config_file, rig_bus_file
 from drivers.backends import load_device_params
 from server.app import ControlServer, LoopProcessError, ServerOptions
 from server.rig_config import RigConfigError, load_rig_config
@@ -49,6 +59,7 @@ def register(subparsers: Subparsers) -> None:
         default=[],
         help="Zenoh endpoint (peer or router) to connect to; repeatable",
     )
+    add_zenoh_config_argument(parser, "the config's [bus] zenoh_config, or the endpoints")
     parser.add_argument(
         "--deadman",
         type=finite_float,
@@ -107,14 +118,30 @@ def server_options(args: argparse.Namespace) -> ServerOptions:
         device_params_file = args.device_params.resolve()
         load_device_params(device_params_file)  # a bad file fails here, not in the loop
         spec = dataclasses.replace(spec, device_params_file=device_params_file)
+    return _with_bus(args, spec)
+
+
+def _with_bus(args: argparse.Namespace, spec: RigSpec) -> ServerOptions:
+    """The bus of the options: the lab's Zenoh configuration file, or the endpoints."""
+    config_file = args.zenoh_config or (rig_bus_file(args.config) if args.config else None)
+    if config_file is not None:
+        if args.listen or args.connect:
+            raise ValueError(
+                f"--listen/--connect and the Zenoh configuration {config_file}: the file "
+                "names the endpoints"
+            )
+        load_zenoh_config_file(config_file)  # a bad file fails here, naming itself
+        return ServerOptions(spec=spec, listen=(), zenoh_config_file=config_file)
     listen = tuple(args.listen) if args.listen else (DEFAULT_ENDPOINT,)
+    for endpoint in (*listen, *args.connect):
+        check_endpoint_stays_safe(endpoint)  # clear text beyond loopback: refused here
     return ServerOptions(spec=spec, listen=listen, connect=tuple(args.connect))
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         options = server_options(args)
-    except (RigConfigError, ValueError) as error:
+    except (RigConfigError, ValueError) as error:  # BusConfigError too
         print(f"biartic server: error: {error}", file=sys.stderr)
         return 2
     try:
@@ -123,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"biartic server: error: {error}", file=sys.stderr)
         return 1
     except zenoh.ZError as error:  # e.g. the listen endpoint is taken by another server
-        endpoints = ", ".join(options.listen)
+        endpoints = ", ".join(options.listen) or str(options.zenoh_config_file)
         print(
             f"biartic server: error: cannot open the bus on {endpoints}: {error}", file=sys.stderr
         )

@@ -22,6 +22,7 @@ from types import FrameType
 
 from biartic.commands.arguments import Subparsers, add_device_params_argument, finite_float
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+from contract.bus_files import local_endpoint, rig_bus_file
 
 _STOP_TIMEOUT_S = 5.0
 
@@ -75,7 +76,11 @@ def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
         raise ValueError(f"--port {args.port} is not a port number")
     bus = args.endpoint
     source = ["--config", str(args.config)] if args.config is not None else ["--sim"]
-    server = [python, "-m", "biartic", "server", *source, "--rig", rig, "--listen", bus]
+    lab_bus = rig_bus_file(args.config) if args.config is not None else None
+    listen = ["--listen", bus]
+    if lab_bus is not None:  # the server's own file: TLS to the router, loopback for us
+        bus, listen = local_endpoint(lab_bus), []
+    server = [python, "-m", "biartic", "server", *source, "--rig", rig, *listen]
     if args.stall_limit is not None:
         server += ["--stall-limit", repr(args.stall_limit)]
     if args.device_params is not None:
