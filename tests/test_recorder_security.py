@@ -79,15 +79,14 @@ def test_the_recorder_writes_the_security_events_of_its_rig(tmp_path: Path) -> N
 
     try:
         wait_until(lambda: recorder.status().state == "waiting", what="the recorder")
+
         # until the recorder hears the rig: its status says the type, the ticks open the file
-        wait_until(
-            lambda: (
-                peer.put(keys.status, msgspec.json.encode(bare_status(seq))) is None
-                and publish_ticks(100) is None
-                and recorder.status().samples > 0
-            ),
-            what="the continuous session",
-        )
+        def heard() -> bool:
+            peer.put(keys.status, msgspec.json.encode(bare_status(seq)))
+            publish_ticks(100)
+            return recorder.status().samples > 0
+
+        wait_until(heard, what="the continuous session")
         peer.put(keys.security, msgspec.json.encode(WRONG_PIN))
         peer.put(RigKeys("another").security, msgspec.json.encode(UNLOCKED))  # not this rig's
         peer.put(keys.security, b'{"kind": "wrong_pin"}')  # not a SecurityEvent: dropped
