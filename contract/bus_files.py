@@ -97,7 +97,7 @@ def _json_field(config: zenoh.Config, key: str) -> object:
 def _endpoints(config: zenoh.Config, field: str) -> list[str]:
     value = _json_field(config, field)
     if isinstance(value, dict):  # per-mode endpoints: {router: [...], peer: [...], client: [...]}
-        return [e for v in value.values() if isinstance(v, list) for e in v if isinstance(e, str)]
+        value = value.get(str(_json_field(config, "mode") or "peer"), [])
     if isinstance(value, list):
         return [e for e in value if isinstance(e, str)]
     return []
