@@ -80,6 +80,8 @@ _NO_SWITCH_STATES = frozenset({"running", "stopping"})
 class ConsoleOptions:
     rig: str = DEFAULT_RIG
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    zenoh_config_file: Path | None = None
+    """A lab's Zenoh configuration (operator.json5, observer.json5) instead of `connect`."""
     host: str = "127.0.0.1"
     port: int = 8080
     operator_pin: str | None = None
@@ -119,7 +121,13 @@ class Console:
             options.host, options.tls, options.insecure_http, tls_asked=options.tls_asked
         )
         context = None if self.serving.tls is None else tls_context(self.serving.tls)
-        self.rig = RigClient(options.rig, options.connect, options.console_id, options.window_s)
+        self.rig = RigClient(
+            options.rig,
+            options.connect,
+            options.console_id,
+            options.window_s,
+            options.zenoh_config_file,
+        )
         self.live_rigs = LiveRigs(self.rig.session)
         proxied = self.serving.proxied
         self.server = viser.ViserServer(

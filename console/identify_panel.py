@@ -201,7 +201,7 @@ class IdentifyPanel:
     def _send(self, command: str, **fields: object) -> None:
         reply = self.rig.command(command, **fields)
         if reply is None:
-            self._show_error("the server did not answer")
+            self._show_error(self.rig.no_answer())
         else:
             self._show_error("" if reply.ok else reply.error)
 

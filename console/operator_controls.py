@@ -172,7 +172,7 @@ class OperatorControls:
         extra = {"text": f"marker from {self.rig.console_id}"} if name == "marker" else {}
         reply = self.rig.command(name, **extra)
         if reply is None:
-            self._show_error("the server did not answer")
+            self._show_error(self.rig.no_answer())
         elif not reply.ok:
             self._show_error(reply.error)
         else:

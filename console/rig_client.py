@@ -36,6 +36,7 @@ import threading
 import time
 from dataclasses import dataclass
 from functools import partial
+from pathlib import Path
 
 import msgspec
 import zenoh
@@ -107,12 +108,21 @@ def events_up_to(events: list[Event], seq: int) -> list[Event]:
 
 class RigClient:
     def __init__(
-        self, rig: str, connect: tuple[str, ...], console_id: str, window_s: float = 5.0
+        self,
+        rig: str,
+        connect: tuple[str, ...],
+        console_id: str,
+        window_s: float = 5.0,
+        zenoh_config_file: Path | None = None,
     ) -> None:
         self.keys = RigKeys(rig)
         self.console_id = console_id
         self.window_s = window_s
-        self._session = zenoh.open(zenoh_config(connect=list(connect)))
+        self._session = zenoh.open(
+            zenoh_config(config_file=zenoh_config_file)
+            if zenoh_config_file is not None
+            else zenoh_config(connect=list(connect))
+        )
         self._lock = threading.Lock()
         self._switch_lock = threading.Lock()
         self.window = RollingColumns()
@@ -389,13 +399,26 @@ class RigClient:
             self.keys.params, None if update is None else msgspec.json.encode(update)
         )
         if answer is None:
-            return ParamsAnswer(False, {}, "the server did not answer")
+            return ParamsAnswer(False, {}, self.no_answer())
         ok, body = answer
         decoded = json.loads(body)
         if not ok:
             current = self.params() if update is not None else ParamsAnswer(False, {})
             return ParamsAnswer(False, current.values, str(decoded.get("error", body)))
         return ParamsAnswer(True, {k: float(v["value"]) for k, v in decoded.items()})
+
+    def no_answer(self) -> str:
+        """Why a request got no reply: the server is gone, or (when it is alive) the
+        lab's access control dropped the request: this client may not send it."""
+        with self._lock:
+            alive = self.server_alive
+        if alive:
+            return (
+                f"refused: {self.keys.rig}'s server is up but the request never reached it; "
+                "on a lab network this client's certificate may not command the rig "
+                "(an observer's), ask for the operator's configuration"
+            )
+        return "the server did not answer"
 
     def replay_control(self, request: dict[str, object]) -> str:
         """Send one control to the rig's replay; the problem, or empty when it was done."""

@@ -24,7 +24,8 @@ from contract.testrobot import (
 from contract.testrobot import RIG_TYPE as TESTROBOT
 
 STALE_AFTER_S = 0.5
-"""No telemetry for this long: the page says the data is stale."""
+"""No telemetry for this long: the page says the link is lost and the data stale (the
+status view is redrawn several times a second, so the words show within a second)."""
 
 _STATE_LOOK = {
     "running": ("RUNNING", "#1b8a3a"),
@@ -78,10 +79,11 @@ def status_view(
     paused_replay = replay is not None and not replay.playing
     warning = ""
     if not server_alive:
-        warning = "server not running: waiting for it to come back"
+        warning = "server not running (or its link lost): waiting for it to come back"
     elif telemetry_age_s > STALE_AFTER_S and not paused_replay:  # paused: nothing is sent
-        age = "never" if telemetry_age_s == float("inf") else f"{telemetry_age_s:.1f} s ago"
-        warning = f"STALE DATA: last telemetry {age}"
+        # the loop publishes every tick, idle or not: silence is the link (or a stall)
+        age = "never" if telemetry_age_s == float("inf") else f"for {telemetry_age_s:.1f} s"
+        warning = f"LINK LOST: STALE DATA, no telemetry {age}"
     if status is None:
         headline, colour = ("NO SERVER", "#5f6b7a")
         detail = ""

@@ -3,13 +3,15 @@
     biartic console [--rig NAME] [--config RIG.toml] [--connect ENDPOINT]...
                     [--host 127.0.0.1] [--port 8080] [--operator-pin PIN] [--window SECONDS]
                     [--tls-certificate PEM --tls-key KEY] [--insecure-http]
+                    [--zenoh-config FILE.json5]
 
 Bound to 127.0.0.1 by default, where every browser is an operator. On another interface
 observers can watch and only a browser that entered the operator PIN can control. Beyond
 loopback the page is served over HTTPS with the config's `[console] tls_certificate` and
 `tls_key` (or the flags'; named on the command line they ask for HTTPS on loopback too),
 and without a certificate the console refuses to start unless `--insecure-http` accepts a
-clear-text PIN (console/https_proxy.py).
+clear-text PIN (console/https_proxy.py). On a lab network the bus is the lab's Zenoh
+configuration (`--zenoh-config DIR/operator.json5` or `observer.json5`).
 Dataflow position: entry point of the console process.
 """
 
@@ -25,8 +27,9 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-from biartic.commands.arguments import Subparsers, finite_float
+from biartic.commands.arguments import Subparsers, add_zenoh_config_argument, finite_float
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
+from contract.bus_files import load_zenoh_config_file
 
 if TYPE_CHECKING:
     from console.console_config import ConsoleConfig
@@ -46,6 +49,7 @@ def register(subparsers: Subparsers) -> None:
         "--connect", action="append", metavar="ENDPOINT",
         help=f"Zenoh endpoint of the server or a router (default {DEFAULT_ENDPOINT}); repeatable",
     )  # fmt: skip
+    add_zenoh_config_argument(parser, "--connect (operator.json5 or observer.json5)")
     parser.add_argument("--host", default="127.0.0.1", help="interface to serve the page on")
     parser.add_argument("--port", type=int, default=8080, help="port of the page (default 8080)")
     parser.add_argument("--operator-pin", help="PIN that unlocks the controls off 127.0.0.1")
@@ -96,12 +100,17 @@ def run(args: argparse.Namespace) -> int:
         if args.operator_pin is not None and len(args.operator_pin) < 4:
             raise ValueError("--operator-pin must have at least 4 characters")
         tls, tls_asked = _tls_files(args, config)
+        if args.zenoh_config is not None:
+            if args.connect:
+                raise ValueError("--connect and --zenoh-config: the file names the endpoints")
+            load_zenoh_config_file(args.zenoh_config)  # a bad file fails here, naming itself
     except ValueError as error:
         print(f"biartic console: error: {error}", file=sys.stderr)
         return 2
     options = ConsoleOptions(
         rig=args.rig,
         connect=tuple(args.connect or (DEFAULT_ENDPOINT,)),
+        zenoh_config_file=args.zenoh_config,
         host=args.host,
         port=args.port,
         operator_pin=args.operator_pin,
