@@ -11,6 +11,7 @@ import msgspec
 import pytest
 import zenoh
 
+from console.rig_client import RigClient
 from contract.bus import RigKeys
 from contract.messages import Status
 from lab.lab_init import LabPlan, init_lab
@@ -74,6 +75,18 @@ def test_observer_and_a_stranger_are_refused_an_operator_is_not(tmp_path: Path) 
             # ... and may not change it: its requests never reach the server
             assert _ask(observer, keys.params, {"kappa": 0.42}) == []
             assert _ask(observer, keys.command, {"command": "start"}) == []
+            watcher = RigClient(
+                "demo", (), "observer-console", zenoh_config_file=lab.client_file("observer")
+            )
+            try:
+                wait_until(
+                    lambda: watcher.server_alive, 20.0, "the observer's console sees the rig"
+                )
+                refused = watcher.command("start")
+                assert refused is None
+                assert watcher.no_answer().startswith("refused:")
+            finally:
+                watcher.close()
             assert _kappa(operator, "demo") == kappa
             assert _status(observer, "demo").state == "idle"
             router.wait_line(r"refused Query \(ingress\) on biartic/demo/params.*observer")
@@ -142,6 +155,21 @@ def test_two_rigs_on_one_router_and_a_wildcard_estop_stops_both(tmp_path: Path) 
                 assert started["ok"] is True
             # each rig's server answers for its own rig only
             assert len(_ask(operator, RigKeys("bench-b").description)) == 1
+            # a console (its bus client, from the operator's file) switches between them
+            console = RigClient(
+                "bench-a", (), "lab-console", zenoh_config_file=lab.client_file("operator")
+            )
+            try:
+                wait_until(
+                    lambda: console.status is not None and console.status.rig == "bench-a", 20.0
+                )
+                console.switch("bench-b")
+                wait_until(
+                    lambda: console.status is not None and console.status.rig == "bench-b", 20.0
+                )
+                assert console.params().ok  # an operator's file: its requests are answered
+            finally:
+                console.close()
             replies = _ask(observer, "biartic/*/estop")
             assert sorted(str(r["state"]) for r in replies) == ["estop", "estop"]
             for rig in ("bench-a", "bench-b"):
