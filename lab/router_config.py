@@ -72,6 +72,19 @@ class RouterConfig:
             settings["access_control"] = access_control_json(self.roles)
         return settings
 
+    def zenoh_json_tree(self) -> dict[str, object]:
+        """`zenoh_json` as one nested document: a file `zenohd -c` reads."""
+        tree: dict[str, object] = {}
+        for path, value in self.zenoh_json().items():
+            node = tree
+            *parents, leaf = path.split("/")
+            for name in parents:
+                child = node.setdefault(name, {})
+                assert isinstance(child, dict)
+                node = child
+            node[leaf] = value
+        return tree
+
     def zenoh_config(self) -> zenoh.Config:
         config = zenoh.Config()
         for key, value in self.zenoh_json().items():

@@ -192,3 +192,16 @@ def test_refusals_name_the_certificate_and_are_not_a_flood() -> None:
     assert reader.line(warning) is False  # the warning stays in the log too
     assert told[-1][0] is None  # every rig hears of it
     assert "a TLS link (peer sent no certificates)" in told[-1][1].detail
+
+
+def test_the_router_prints_itself_for_zenohd(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    directory = _lab(tmp_path)
+    assert main(["router", "--config", str(directory / "router.toml"), "--print-zenoh-config"]) == 0
+    printed = tmp_path / "zenohd.json5"
+    printed.write_text(capsys.readouterr().out)
+    config = zenoh.Config.from_file(str(printed))
+    assert json.loads(config.get_json("mode")) == "router"
+    assert json.loads(config.get_json("access_control/default_permission")) == "deny"
+    assert json.loads(config.get_json("transport/link/tls/enable_mtls")) is True

@@ -1,16 +1,20 @@
 """`biartic router`: the lab's Zenoh router (lab/router.py).
 
-    biartic router [--listen ENDPOINT]... [--config ROUTER.toml]
+    biartic router [--listen ENDPOINT]... [--config ROUTER.toml] [--print-zenoh-config]
 
 Without a file: a local router on tcp/127.0.0.1:7447, no TLS, no access control. With
 `--config DIR/router.toml` (`biartic lab init` writes it): TLS with client certificates
 on every link, and the lab's access control; each refusal is printed and published on
-the rig's `security` key. Ctrl-C or SIGTERM closes it.
+the rig's `security` key. Ctrl-C or SIGTERM closes it. `--print-zenoh-config` prints
+the same router as a Zenoh configuration for `zenohd -c FILE`, for a lab that runs the
+Zenoh project's own router (it enforces the same access control; refusals stay in its
+log).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
@@ -30,6 +34,11 @@ def register(subparsers: Subparsers) -> None:
         help=f"endpoint to listen on (default: the file's, or {DEFAULT_ENDPOINT}); repeatable",
     )  # fmt: skip
     parser.add_argument("--config", type=Path, metavar="ROUTER.toml", help="the lab's router file")
+    parser.add_argument(
+        "--print-zenoh-config",
+        action="store_true",
+        help="print the router's Zenoh configuration (JSON5, for zenohd -c FILE) and exit",
+    )
     parser.set_defaults(run=run)
 
 
@@ -46,6 +55,9 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"biartic router: error: {error}", file=sys.stderr)
         return 2
+    if args.print_zenoh_config:
+        print(json.dumps(config.zenoh_json_tree(), indent=2))
+        return 0
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
