@@ -140,3 +140,11 @@ def local_endpoint(config_file: Path) -> str:
         f"{config_file}: listen/endpoints has no tcp loopback endpoint with a port: the "
         "console and the recorder on this machine connect there (e.g. tcp/127.0.0.1:7447)"
     )
+
+
+def role_of_file(config_file: Path) -> str | None:
+    """The role a lab's Zenoh file names in its metadata (`biartic lab init` writes it:
+    "rig", "operator", "observer"), None for a file that names none."""
+    metadata = _json_field(load_zenoh_config_file(config_file), "metadata")
+    role = metadata.get("biartic_role") if isinstance(metadata, dict) else None
+    return role if isinstance(role, str) else None

@@ -72,12 +72,18 @@ def _b64(data: bytes) -> str:
     return base64.b64encode(data).decode()
 
 
+ROLE_METADATA = "biartic_role"
+"""The key of a lab file's Zenoh `metadata` that says its role (contract/access.py Role):
+a console with an observer's file sends no heartbeats and offers no PIN."""
+
+
 def client_json(
-    endpoint: str, ca_pem: bytes, issued: Issued, mode: str = "client"
+    endpoint: str, ca_pem: bytes, issued: Issued, role: str, mode: str = "client"
 ) -> dict[str, object]:
     """A Zenoh configuration that connects to the router over TLS with this certificate."""
     return {
         "mode": mode,
+        "metadata": {"name": f"biartic {role}", ROLE_METADATA: role},
         "connect": {"endpoints": [endpoint]},
         "listen": {"endpoints": [DEFAULT_ENDPOINT] if mode == "peer" else []},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode == "peer"}},
@@ -179,12 +185,13 @@ def init_lab(plan: LabPlan) -> list[Path]:
         issued = issue(authority, rig_common_name(rig))
         private(
             f"{stem}.json5",
-            json5(client_json(plan.router_endpoint, ca.certificate_pem, issued, "peer")),
+            json5(client_json(plan.router_endpoint, ca.certificate_pem, issued, "rig", "peer")),
         )
         private(f"{stem}.toml", rig_toml(plan, rig, f"{secrets.randbelow(10**6):06d}"))
     for role in (OPERATOR, OBSERVER):
         issued = issue(authority, role)
         private(
-            f"{role}.json5", json5(client_json(plan.router_endpoint, ca.certificate_pem, issued))
+            f"{role}.json5",
+            json5(client_json(plan.router_endpoint, ca.certificate_pem, issued, role)),
         )
     return written
