@@ -205,3 +205,16 @@ def test_the_router_prints_itself_for_zenohd(
     assert json.loads(config.get_json("mode")) == "router"
     assert json.loads(config.get_json("access_control/default_permission")) == "deny"
     assert json.loads(config.get_json("transport/link/tls/enable_mtls")) is True
+
+
+def test_up_with_the_labs_rig_file_keeps_console_and_recorder_on_loopback(tmp_path: Path) -> None:
+    from biartic.cli import build_parser  # noqa: PLC0415
+    from biartic.commands.up import children  # noqa: PLC0415
+
+    directory = _lab(tmp_path)
+    argv = ["up", "--config", str(directory / "rig.toml"), "--record", "--host", "10.77.0.1"]
+    plan = dict(children(build_parser("up").parse_args(argv)))
+    assert "--listen" not in plan["server"]  # the server's endpoints are its file's
+    for name in ("console", "recorder"):
+        assert plan[name][plan[name].index("--connect") + 1] == "tcp/127.0.0.1:7447"
+    assert plan["console"][plan["console"].index("--host") + 1] == "10.77.0.1"

@@ -22,7 +22,7 @@ from types import FrameType
 
 from biartic.commands.arguments import Subparsers, add_device_params_argument, finite_float
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
-from contract.bus_files import local_endpoint, rig_bus_file
+from contract.bus_files import is_loopback_host, local_endpoint, rig_bus_file
 
 _STOP_TIMEOUT_S = 5.0
 
@@ -40,6 +40,11 @@ def register(subparsers: Subparsers) -> None:
     )
     parser.add_argument("--rig", help=f"rig name (default: the config's, or {DEFAULT_RIG})")
     parser.add_argument("--port", type=int, default=8080, help="console port (default 8080)")
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="the console's interface (default 127.0.0.1; beyond loopback: HTTPS, PIN)",
+    )
     parser.add_argument(
         "--endpoint",
         default=DEFAULT_ENDPOINT,
@@ -92,6 +97,7 @@ def children(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     plan = [("server", server)]
     if not args.headless:
         console = [python, "-m", "biartic", "console", "--rig", rig, "--port", str(args.port)]
+        console += ["--host", args.host]
         if args.config is not None:  # the operator PIN is the config's
             console += ["--config", str(args.config)]
         tls = {"--tls-certificate": args.tls_certificate, "--tls-key": args.tls_key}
@@ -131,7 +137,9 @@ def run(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     processes: list[tuple[str, subprocess.Popen[bytes]]] = []
     source = f"from {args.config}" if args.config is not None else "simulated"
-    scheme = "http" if args.tls_certificate is None else "https"
+    beyond = not is_loopback_host(args.host)  # then the console serves the config's cert
+    scheme = "https" if args.tls_certificate is not None or beyond else "http"
+    host = f"[{args.host}]" if ":" in args.host else args.host
     try:
         for name, argv in plan:
             # own process group: a terminal's Ctrl-C reaches `up`, which stops each in order
@@ -140,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
             f"biartic up: rig {rig!r} ({source}) on {args.endpoint}\n"
             f"  telemetry  biartic/{rig}/telemetry   status  biartic/{rig}/status\n"
             f"  commands   biartic/{rig}/command     params  biartic/{rig}/params\n"
-            f"  console    {'off (--headless)' if args.headless else f'{scheme}://127.0.0.1:{args.port}'}\n"
+            f"  console    {'off (--headless)' if args.headless else f'{scheme}://{host}:{args.port}'}\n"
             f"  recorder   {f'sessions to {args.out}/' if args.record else 'off (--record)'}\n"
             "  Ctrl-C stops everything.",
             file=sys.stderr,
