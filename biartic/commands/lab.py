@@ -58,7 +58,11 @@ def run_init(args: argparse.Namespace) -> int:
     print(f"biartic lab init: {len(written)} files in {directory.resolve()}")
     first = plan.rig_file_stem(plan.rigs[0])
     print(f"  router:       biartic router --config {directory / 'router.toml'}")
-    print(f"  control PC:   biartic up --config {directory / f'{first}.toml'} --record")
+    console_host = plan.console_address or plan.router_address
+    print(
+        f"  control PC:   biartic up --config {directory / f'{first}.toml'} --record "
+        f"--host {console_host}"
+    )
     print(f"  operator:     biartic console --zenoh-config {directory / 'operator.json5'}")
     print(f"  observer:     biartic console --zenoh-config {directory / 'observer.json5'}")
     print("  keep private/ and the .json5 files secret: they hold private keys")
