@@ -170,3 +170,38 @@ def zenoh_config(
     for key, value in zenoh_config_json(listen, connect).items():
         config.insert_json5(key, json.dumps(value))
     return config
+
+
+LINK_LEASE_MS = 2000
+"""How long a Zenoh link may stay silent before its other end closes it."""
+LINK_KEEP_ALIVES_PER_LEASE = 4
+"""Keep-alives sent per lease while there is nothing else to send (every 500 ms)."""
+
+
+def link_resilience_json() -> dict[str, object]:
+    """Lease, keep-alive and reconnection settings for every session of a lab network
+    (router, server, console, recorder), on top of its endpoints.
+
+    Measured across network namespaces through a router (tests/test_netns_bus.py).
+    Zenoh's default 10 s lease keeps a link through a 5 s partition, and TCP delivers what
+    was queued 1.6 s after the network is back, but while the network is down nobody
+    learns it: tokens stay, a console cannot say "link lost", a recorder cannot end its
+    session. With a 2 s lease both ends close a silent link within 2 s and withdraw the
+    tokens behind it; the session (client or peer mode) reconnects by itself, and the
+    retry at 250 ms doubling to at most 1 s (Zenoh's: 1 s doubling to 4 s) brings the data
+    back 0.1-0.3 s after the network rather than 1.1 s, and 0.03 s after a restarted
+    router rather than up to 3.4 s. What was sent while the link was down is lost (the new
+    link carries the newest puts), which is why the recorder stays on the control PC.
+    Under 10 % loss or 100 ms +- 20 ms of delay no lease expired, not even a 1 s one: a
+    bad link is kept rather than torn down. Apart from the lease, a link whose BLOCK
+    queue stays full for 5 s is closed by Zenoh itself (congestion_control/block).
+    """
+    return {
+        "transport/link/tx/lease": LINK_LEASE_MS,
+        "transport/link/tx/keep_alive": LINK_KEEP_ALIVES_PER_LEASE,
+        "connect/retry": {
+            "period_init_ms": 250,
+            "period_max_ms": 1000,
+            "period_increase_factor": 2,
+        },
+    }
