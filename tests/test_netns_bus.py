@@ -47,36 +47,45 @@ class Bus:
     """The lab with its router and its rig running."""
 
     lab: Lab
-    router: Agent
-    router_zid: str
-    rig: Agent
+    rig: Agent = field(init=False)
+    router: Agent = field(init=False)
+    router_zid: str = field(init=False)
+
+    @property
+    def router_listen(self) -> list[str]:
+        return [
+            f"tcp/{self.lab.address('router', 'rig')}:{PORT}",
+            f"tcp/{self.lab.address('router', ROOT)}:{PORT}",
+        ]
 
     @property
     def operator_endpoint(self) -> str:
-        return f"tcp/{self.lab.address('router', ROOT)}:{PORT}"
+        return self.router_listen[1]
 
     @property
     def operator_devs(self) -> tuple[str, str]:
         """Both ends of the operator's link: this machine's, the router's."""
         return self.lab.dev(ROOT, "router"), self.lab.dev("router", ROOT)
 
+    def start_router(self) -> None:
+        config = lab_zenoh_config("router", self.router_listen, [], link_resilience_json())
+        self.router = Agent.start(self.lab, "router", "router", config)
+        self.router_zid = str(self.router.wait_ready()["zid"])
+
+    def start_rig(self, keys: AgentKeys) -> Agent:
+        config = lab_zenoh_config("client", [], [self.router_listen[0]], link_resilience_json())
+        agent = Agent.start(self.lab, "rig", "rig", config, "--name", keys.name)
+        agent.wait_ready()
+        return agent
+
 
 @pytest.fixture(scope="module")
 def bus(lab: Lab) -> Bus:
     """The router and the rig, ended by the lab when it closes."""
-    resilience = link_resilience_json()
-    router_listen = [
-        f"tcp/{lab.address('router', 'rig')}:{PORT}",
-        f"tcp/{lab.address('router', ROOT)}:{PORT}",
-    ]
-    router = Agent.start(
-        lab, "router", "router", lab_zenoh_config("router", router_listen, [], resilience)
-    )
-    router_zid = str(router.wait_ready()["zid"])
-    rig_config = lab_zenoh_config("client", [], [router_listen[0]], resilience)
-    rig = Agent.start(lab, "rig", "rig", rig_config, "--name", RIG.name)
-    rig.wait_ready()
-    return Bus(lab, router, router_zid, rig)
+    bus = Bus(lab)
+    bus.start_router()
+    bus.rig = bus.start_rig(RIG)
+    return bus
 
 
 @dataclass
@@ -263,11 +272,7 @@ def test_c_queries_and_puts_get_through_a_bad_link(bus: Bus, netem: str) -> None
 
 def test_d_a_killed_rig_s_token_is_withdrawn_at_the_operator(bus: Bus) -> None:
     doomed = AgentKeys("doomed")
-    config = lab_zenoh_config(
-        "client", [], [f"tcp/{bus.lab.address('router', 'rig')}:{PORT}"], link_resilience_json()
-    )
-    process = Agent.start(bus.lab, "rig", "rig", config, "--name", doomed.name)
-    process.wait_ready()
+    process = bus.start_rig(doomed)
     with Operator.open(bus, "client") as operator:
         wait_for(
             lambda: [k for _, k in operator.token_events(doomed.alive)] == ["put"],
@@ -283,3 +288,26 @@ def test_d_a_killed_rig_s_token_is_withdrawn_at_the_operator(bus: Bus) -> None:
         assert [r for r in replies if r.ok is not None] == []
         # The other rig, on the same router, is untouched.
         assert [k for _, k in operator.token_events(RIG.alive)] == ["put"]
+
+
+def test_e_sessions_reconnect_by_themselves_to_a_restarted_router(bus: Bus) -> None:
+    """The router killed and started again: the operator's session and the rig's find
+    it by themselves, unopened, and the rig's puts reach the operator again."""
+    with Operator.open(bus, "client") as operator:
+        wait_for(lambda: operator.ticks_after(0.0), "a put from the rig")
+        killed_s = time.monotonic()
+        bus.router.process.send_signal(signal.SIGKILL)
+        bus.router.process.wait()
+        wait_for(
+            lambda: any(at_s > killed_s and k == "close" for at_s, k in operator.transports),
+            "the operator's link to the killed router closed",
+        )
+        bus.start_router()
+        restarted_s = time.monotonic()
+        wait_for(
+            lambda: operator.ticks_after(restarted_s),
+            "a put from the rig through the restarted router",
+            lambda: operator.timeline(killed_s, bus.rig),
+        )
+        assert [str(zid) for zid in operator.session.info.routers_zid()] == [bus.router_zid]
+        assert not operator.session.is_closed()
