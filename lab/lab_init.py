@@ -22,7 +22,13 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
-from contract.bus import DEFAULT_ENDPOINT, check_rig_name
+from contract.bus import (
+    DEFAULT_ENDPOINT,
+    LINK_KEEP_ALIVES_PER_LEASE,
+    LINK_LEASE_MS,
+    check_rig_name,
+    link_resilience_json,
+)
 from lab.certificates import Authority, Issued, authority_pem, issue, new_authority, write_private
 
 DEFAULT_ROUTER_PORT = 7447
@@ -37,7 +43,9 @@ class LabInitError(ValueError):
 @dataclass(frozen=True, slots=True)
 class LabPlan:
     directory: Path
-    router_address: str
+    router_addresses: tuple[str, ...]
+    """Where the lab's machines reach the router (one per network it is on): its
+    certificate names them all, and clients try them in this order."""
     rigs: tuple[str, ...] = ("demo",)
     console_address: str | None = None
     port: int = DEFAULT_ROUTER_PORT
@@ -51,14 +59,22 @@ class LabPlan:
             raise LabInitError(f"rig names {list(self.rigs)} repeat")
         if not 0 < self.port < 65536:
             raise LabInitError(f"port {self.port} is not 1-65535")
-        for address in (self.router_address, self.console_address or "x"):
+        if not self.router_addresses:
+            raise LabInitError("the router needs an address")
+        for address in (*self.router_addresses, self.console_address or "x"):
             if not address or any(c in address for c in "/ #?[]"):
                 raise LabInitError(f"address {address!r} is not a host name or IP address")
 
     @property
-    def router_endpoint(self) -> str:
-        host = f"[{self.router_address}]" if ":" in self.router_address else self.router_address
-        return f"tls/{host}:{self.port}"
+    def router_address(self) -> str:
+        return self.router_addresses[0]
+
+    @property
+    def router_endpoints(self) -> tuple[str, ...]:
+        return tuple(
+            f"tls/[{a}]:{self.port}" if ":" in a else f"tls/{a}:{self.port}"
+            for a in self.router_addresses
+        )
 
     def rig_file_stem(self, rig: str) -> str:
         return "rig" if len(self.rigs) == 1 else f"rig-{rig}"
@@ -77,25 +93,30 @@ ROLE_METADATA = "biartic_role"
 a console with an observer's file sends no heartbeats and offers no PIN."""
 
 
+_RETRY: object = link_resilience_json()["connect/retry"]
+
+
 def client_json(
-    endpoint: str, ca_pem: bytes, issued: Issued, role: str, mode: str = "client"
+    endpoints: tuple[str, ...], ca_pem: bytes, issued: Issued, role: str, mode: str = "client"
 ) -> dict[str, object]:
-    """A Zenoh configuration that connects to the router over TLS with this certificate."""
+    """A Zenoh configuration that connects to the router over TLS with this certificate,
+    with the lab network's lease and reconnection (contract.bus.link_resilience_json)."""
     return {
         "mode": mode,
         "metadata": {"name": f"biartic {role}", ROLE_METADATA: role},
-        "connect": {"endpoints": [endpoint]},
+        "connect": {"endpoints": list(endpoints), "retry": _RETRY},
         "listen": {"endpoints": [DEFAULT_ENDPOINT] if mode == "peer" else []},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode == "peer"}},
         "transport": {
             "link": {
+                "tx": {"lease": LINK_LEASE_MS, "keep_alive": LINK_KEEP_ALIVES_PER_LEASE},
                 "tls": {
                     "root_ca_certificate_base64": _b64(ca_pem),
                     "connect_certificate_base64": _b64(issued.certificate_pem),
                     "connect_private_key_base64": _b64(issued.key_pem),
                     "enable_mtls": True,
                     "verify_name_on_connect": True,
-                }
+                },
             }
         },
     }
@@ -173,7 +194,7 @@ def init_lab(plan: LabPlan) -> list[Path]:
     local = ("localhost", "127.0.0.1")
     public("ca.pem", ca.certificate_pem)
     private("private/ca.key", ca.key_pem)
-    router = issue(authority, "router", (plan.router_address, *local))
+    router = issue(authority, "router", (*plan.router_addresses, *local))
     public("router.pem", router.certificate_pem)
     private("private/router.key", router.key_pem)
     console = issue(authority, "console", (plan.console_address or plan.router_address, *local))
@@ -185,13 +206,13 @@ def init_lab(plan: LabPlan) -> list[Path]:
         issued = issue(authority, rig_common_name(rig))
         private(
             f"{stem}.json5",
-            json5(client_json(plan.router_endpoint, ca.certificate_pem, issued, "rig", "peer")),
+            json5(client_json(plan.router_endpoints, ca.certificate_pem, issued, "rig", "peer")),
         )
         private(f"{stem}.toml", rig_toml(plan, rig, f"{secrets.randbelow(10**6):06d}"))
     for role in (OPERATOR, OBSERVER):
         issued = issue(authority, role)
         private(
             f"{role}.json5",
-            json5(client_json(plan.router_endpoint, ca.certificate_pem, issued, role)),
+            json5(client_json(plan.router_endpoints, ca.certificate_pem, issued, role)),
         )
     return written

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import zenoh
 
-from contract.bus import DEFAULT_ENDPOINT
+from contract.bus import DEFAULT_ENDPOINT, link_resilience_json
 from contract.bus_files import BusConfigError, check_endpoint_stays_safe
 from lab.access import Roles, access_control_json
 
@@ -60,7 +60,8 @@ class RouterConfig:
             "scouting/multicast/enabled": False,
             "scouting/gossip/enabled": True,
         }
-        if self.tls is not None:
+        if self.tls is not None:  # a lab network: a silent link is closed within its lease
+            settings.update(link_resilience_json())
             settings["transport/link/tls"] = {
                 "root_ca_certificate": str(self.tls.ca),
                 "listen_certificate": str(self.tls.certificate),

@@ -44,7 +44,7 @@ class Lab:
 def make_lab(directory: Path, rigs: tuple[str, ...] = ("demo",)) -> Lab:
     """A lab whose router listens on a free loopback port; each rig's own loopback
     listener moved to a free port too (lab init writes 7447, the embedded default's)."""
-    plan = LabPlan(directory, "127.0.0.1", rigs, port=free_port())
+    plan = LabPlan(directory, ("127.0.0.1",), rigs, port=free_port())
     init_lab(plan)
     ports: dict[str, int] = {}
     for rig in rigs:
@@ -66,7 +66,7 @@ def _popen(argv: list[str]) -> tuple[subprocess.Popen[bytes], StderrLines]:
 def running_router(lab: Lab) -> Iterator[StderrLines]:
     argv = [
         sys.executable, "-m", "biartic", "router", "--config", str(lab.directory / "router.toml"),
-        "--listen", lab.plan.router_endpoint,
+        "--listen", lab.plan.router_endpoints[0],
     ]  # fmt: skip
     process, lines = _popen(argv)
     try:

@@ -118,7 +118,7 @@ def _without_certificate(lab: Lab, tmp_path: Path) -> Path:
 
 def _from_another_lab(lab: Lab, tmp_path: Path) -> Path:
     other = tmp_path / "other-lab"
-    init_lab(LabPlan(other, "127.0.0.1", port=lab.plan.port))
+    init_lab(LabPlan(other, ("127.0.0.1",), port=lab.plan.port))
     return other / "operator.json5"
 
 

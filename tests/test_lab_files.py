@@ -32,7 +32,7 @@ from server.rig_config import load_rig_config
 
 def _lab(tmp_path: Path, *rigs: str) -> Path:
     directory = tmp_path / "lab"
-    init_lab(LabPlan(directory, "10.77.0.1", rigs or ("demo",)))
+    init_lab(LabPlan(directory, ("10.77.0.1",), rigs or ("demo",)))
     return directory
 
 
@@ -59,7 +59,7 @@ def test_lab_init_writes_a_lab_whose_secrets_only_their_owner_reads(tmp_path: Pa
     assert router.roles.role_of("rig-demo") == "rig"
     assert router.roles.role_of("observer") == "observer"
     with pytest.raises(LabInitError, match="already holds a lab"):
-        init_lab(LabPlan(directory, "10.77.0.1"))
+        init_lab(LabPlan(directory, ("10.77.0.1",)))
 
 
 def test_lab_init_on_the_command_line_names_bad_input(

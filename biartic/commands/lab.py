@@ -1,6 +1,6 @@
 """`biartic lab init`: a lab's certificates and configurations in one command (lab/lab_init.py).
 
-    biartic lab init DIR --router-address ADDR [--rig NAME]... [--console-address ADDR]
+    biartic lab init DIR --router-address ADDR... [--rig NAME]... [--console-address ADDR]
                          [--port 7447]
 
 Then: `biartic router --config DIR/router.toml` on the router's machine,
@@ -25,8 +25,9 @@ def register(subparsers: Subparsers) -> None:
         "directory", type=Path, metavar="DIR", help="where to write (a new directory)"
     )
     init.add_argument(
-        "--router-address", required=True, metavar="ADDR",
-        help="the router's IP address or host name, as the lab's machines reach it",
+        "--router-address", required=True, action="append", metavar="ADDR",
+        help="the router's IP address or host name, as the lab's machines reach it; "
+        "repeatable for a router on several networks (clients try them in order)",
     )  # fmt: skip
     init.add_argument(
         "--rig", action="append", metavar="NAME", help="a rig's name (default: demo); repeatable"
@@ -45,7 +46,7 @@ def run_init(args: argparse.Namespace) -> int:
     try:
         plan = LabPlan(
             directory=args.directory,
-            router_address=args.router_address,
+            router_addresses=tuple(args.router_address),
             rigs=tuple(args.rig or ("demo",)),
             console_address=args.console_address,
             port=args.port,
