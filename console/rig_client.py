@@ -4,11 +4,15 @@ Keeps the newest telemetry (and a rolling window for the plots), the newest stat
 the recent events and whether the server is alive (its liveliness token), and sends
 parameter sets, commands and replay controls as queries named with the console's id. A
 heartbeat on biartic/<rig>/heartbeat/<console-id> tells the server's deadman that an
-operator is here. Zenoh reconnects by itself when the server restarts; the token says
-when. `switch(rig)` re-targets the same session at another rig: the old declarations
-go, everything known about the old rig is forgotten, the new rig's are declared. Each
-declaration's callbacks carry the generation they were declared in, so a sample of the
-old rig that was already under way when the switch came is dropped.
+operator is here; a client from a lab file whose role is "observer" (its Zenoh metadata,
+contract/bus_files.py `role_of_file`) sends none: no operator is there, and the router
+would drop each one and report it as a refusal. `estop()` asks the server's own
+biartic/<rig>/estop, which the lab's access control opens to observers too. Zenoh
+reconnects by itself when the server restarts; the token says when. `switch(rig)`
+re-targets the same session at another rig: the old declarations go, everything known
+about the old rig is forgotten, the new rig's are declared. Each declaration's callbacks
+carry the generation they were declared in, so a sample of the old rig that was already
+under way when the switch came is dropped.
 Each time the rig's liveliness token appears (a server starts, or the console turns to
 a rig), the client asks biartic/<rig>/description once, off Zenoh's callback threads;
 `description` is the answer, or None for a rig that gives none (a replay, an older
@@ -45,6 +49,7 @@ from console.experiment_capture import ExperimentCapture
 from console.plot_buffer import RollingColumns
 from contract.access import SecurityEvent
 from contract.bus import RigKeys, zenoh_config
+from contract.bus_files import role_of_file
 from contract.description import RIG_TYPE as BYPASS
 from contract.description import RigDescription
 from contract.messages import (
@@ -118,6 +123,11 @@ class RigClient:
         self.keys = RigKeys(rig)
         self.console_id = console_id
         self.window_s = window_s
+        self.observer = (
+            zenoh_config_file is not None and role_of_file(zenoh_config_file) == "observer"
+        )
+        """The lab file holds an observer's certificate: watch and E-STOP, nothing else
+        (no heartbeat: the deadman counts operators only)."""
         self._session = zenoh.open(
             zenoh_config(config_file=zenoh_config_file)
             if zenoh_config_file is not None
@@ -149,8 +159,10 @@ class RigClient:
         self._heartbeat: zenoh.Publisher | None = None
         self._declare(self.keys, self._generation)
         self._stop = threading.Event()
-        self._beat = threading.Thread(target=self._beat_loop, daemon=True)
-        self._beat.start()
+        self._beat: threading.Thread | None = None
+        if not self.observer:
+            self._beat = threading.Thread(target=self._beat_loop, daemon=True)
+            self._beat.start()
         self._describer = threading.Thread(target=self._describe_loop, daemon=True)
         self._describer.start()
 
@@ -204,6 +216,8 @@ class RigClient:
             s.declare_subscriber(keys.recorder_status, partial(self._on_recorder, g)),
             s.liveliness().declare_subscriber(keys.alive, partial(self._on_alive, g), history=True),
         ]
+        if self.observer:
+            return
         publisher = s.declare_publisher(keys.heartbeat(self.console_id))
         with self._lock:
             self._heartbeat = publisher
@@ -450,10 +464,26 @@ class RigClient:
         except (msgspec.DecodeError, msgspec.ValidationError):
             return None
 
+    def estop(self) -> Reply | None:
+        """E-STOP on the server's own biartic/<rig>/estop (the payload does not matter),
+        open to every authenticated client: an observer's certificate may send it, where
+        `command("estop")` would be refused. None when no reply came (or not a `Reply`):
+        the server is gone, restarting, or the rig is a replay, which answers no estop."""
+        with self._lock:
+            key = self.keys.estop
+        answer = self._query(key, None)
+        if answer is None:
+            return None
+        try:
+            return msgspec.json.decode(answer[1], type=Reply)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return None
+
     def close(self) -> None:
         self._stop.set()
         self._describe.set()
-        self._beat.join(1.0)
+        if self._beat is not None:
+            self._beat.join(1.0)
         self._describer.join(1.0)
         with self._switch_lock:
             self._undeclare()
