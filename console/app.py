@@ -22,12 +22,17 @@ E-STOP never waits behind a slider: viser sends a panel's GUI input through one 
 throttle that keeps only the latest message, so the E-STOP button lives in a panel of
 its own (its own throttle), the command palette's hotkey (Escape) is sent unthrottled,
 and the console retries the server's estop until the server reports `estop`, showing
-"E-STOP requested" meanwhile.
+"E-STOP requested" meanwhile. It goes on the server's own biartic/<rig>/estop key, which a
+lab's access control opens to every authenticated client, so the same E-STOP works from
+an operator's console and an observer's.
 
 On a lab network (console/https_proxy.py) the page is served over HTTPS by a proxy in
 front of viser, which then listens on 127.0.0.1 only; beyond loopback without a
 certificate the console refuses to start. The PIN box, its attempt limit, the unlock
-tokens that survive a reload and the security events are console/unlock.py's.
+tokens that survive a reload and the security events are console/unlock.py's. A console
+whose lab file holds an observer's certificate (RigClient.observer) can only watch and
+E-STOP on the bus: every browser, loopback's too, gets console/observer_view.py's note
+and E-STOP, and none the PIN box or the controls.
 Dataflow position: the console process, between the bus and the browsers.
 """
 
@@ -47,6 +52,7 @@ import viser
 from console.https_proxy import ConsoleProxy, TlsFiles, cookie_name, serving, tls_context
 from console.identify_panel import ExperimentWatch, IdentifyPanel, IdentifyView
 from console.leg_scene import LegScene, side_view
+from console.observer_view import ObserverView
 from console.operator_controls import OperatorControls
 from console.pin_guard import PinGuard
 from console.plots import Plots
@@ -161,6 +167,8 @@ class Console:
         self.experiments = ExperimentWatch(self.rig.capture, figures)
         """The experiments' progress and fits, for every operator's "Identify" folder."""
         self.operators: dict[int, Operator] = {}
+        self.observers: dict[int, ObserverView] = {}
+        """Each browser's note and E-STOP, on a console with an observer's certificate."""
         self._lock = threading.Lock()
         self._switch_lock = threading.Lock()
         self.estop_requested = False
@@ -189,9 +197,10 @@ class Console:
         return proxy
 
     def _unlocker(self, clock: Callable[[], float]) -> OperatorUnlock | None:
-        """The PIN box's logic, for a console with a PIN."""
+        """The PIN box's logic, for an operator's console with a PIN (no PIN unlocks
+        what an observer's certificate may not send)."""
         options = self.options
-        if options.operator_pin is None:
+        if options.operator_pin is None or self.rig.observer:
             return None
         proxy = self.proxy
         return OperatorUnlock(
@@ -214,7 +223,11 @@ class Console:
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         side_view(client)
-        if self.options.local_only:
+        if self.rig.observer:
+            view = ObserverView(client, self._request_estop)
+            with self._lock:
+                self.observers[client.client_id] = view
+        elif self.options.local_only:
             self._grant(client)
         elif self.unlock is None:
             client.gui.add_markdown(
@@ -245,6 +258,7 @@ class Console:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             self.operators.pop(client.client_id, None)
+            self.observers.pop(client.client_id, None)
 
     def _all_operators(self) -> list[Operator]:
         with self._lock:
@@ -277,32 +291,46 @@ class Console:
     # E-STOP -----------------------------------------------------------------------------
 
     def _request_estop(self) -> None:
-        """From any operator's button or hotkey: latch the request, wake the sender."""
+        """From any operator's (or, with an observer's certificate, any browser's) button
+        or hotkey: latch the request, wake the sender."""
         self.estop_requested = True
         self._estop_wake.set()
 
     def _estop_loop(self) -> None:
-        """Send estop until the server reports it; a lost reply or a restart just retries."""
+        """Send E-STOP on the server's estop key until the server reports it; a lost reply
+        or a restart just retries. A replay answers no estop and has no drives to stop:
+        after one try the request ends, and every browser with an E-STOP reads why."""
         while not self._stop.is_set():
             self._estop_wake.wait(0.5)
             if not self.estop_requested:
                 self._estop_wake.clear()
                 continue
-            reply = self.rig.command("estop")
+            reply = self.rig.estop()
             status = self.rig.status
             if (reply is not None and reply.state == "estop") or (
                 status is not None and status.state == "estop"
             ):
-                self.estop_requested = False
-                self._estop_wake.clear()
-            elif reply is not None and status is not None and status.replay is not None:
-                # a replay has no drives to stop: it refuses, and the operator reads why
-                self.estop_requested = False
-                self._estop_wake.clear()
-                for operator in self._all_operators():
-                    operator.controls.show_error(f"E-STOP: {reply.error}")
+                self._end_estop("")
+            elif status is not None and status.replay is not None:
+                self._end_estop(
+                    f"E-STOP: rig {status.rig!r} is a replay of {status.replay.file}, not a "
+                    "live rig: it has no drives to stop"
+                )
             else:
                 time.sleep(_ESTOP_RETRY_S)
+
+    def _end_estop(self, problem: str) -> None:
+        """The request is done (the rig is in estop) or cannot be (`problem` says why)."""
+        self.estop_requested = False
+        self._estop_wake.clear()
+        if not problem:
+            return
+        with self._lock:
+            observers = list(self.observers.values())
+        for operator in self._all_operators():
+            operator.controls.show_error(problem)
+        for observer in observers:
+            observer.show_error(problem)
 
     # refresh ----------------------------------------------------------------------------
 
