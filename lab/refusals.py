@@ -4,8 +4,9 @@ Zenoh's access control drops a denied message without a word to either side; the
 trace is its log (at `trace` level for the access-control module, which also names every
 allowed message). The router reads its own log, keeps the certificate common name
 behind each Zenoh id, and turns each denial into a `SecurityEvent` on the rig's
-`security` key, at most one a second for the same client, message and key (a client
-that hammers the router cannot flood the bus; the next event counts what was held back).
+`security` key (not the verdicts Zenoh weighs when a client merely declares a key), at
+most one a second for the same client, message and key (a client that hammers the
+router cannot flood the bus; the next event counts what was held back).
 A TLS handshake refused for want of a valid certificate is a refusal too.
 """
 
@@ -21,6 +22,8 @@ from contract.access import SecurityEvent
 ACCESS_LOG_FILTER = "warn,zenoh::net::routing::interceptor::access_control=trace"
 """The router's log filter: warnings, and every decision of the access control."""
 REPEAT_PERIOD_S = 1.0
+BATCH_WINDOW_S = 0.05
+"""A first verdict alone this long is a message's; more on its key, a declaration's."""
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _DECISION = re.compile(
@@ -66,7 +69,37 @@ class RefusalReader:
         self._who: dict[str, str] = {}
         self._last_s: dict[tuple[str, str, str], float] = {}
         self._held: dict[tuple[str, str, str], int] = {}
+        self._pending: dict[tuple[str, str], tuple[float, Refusal]] = {}
+        self._batches: dict[tuple[str, str], float] = {}
         self.refusals = 0
+
+    def flush(self) -> None:
+        """Tell the refusals that stood alone for `BATCH_WINDOW_S` (call it now and then:
+        the log tap does, when the log is quiet)."""
+        now = self._clock_s()
+        for slot, (seen_s, refusal) in list(self._pending.items()):
+            if now - seen_s >= BATCH_WINDOW_S:
+                del self._pending[slot]
+                self._tell(refusal)
+        for slot, seen_s in list(self._batches.items()):
+            if now - seen_s >= BATCH_WINDOW_S:
+                del self._batches[slot]
+
+    def _first_verdict(self, slot: tuple[str, str], refusal: Refusal | None) -> None:
+        """A verdict not taken from the cache. When a client declares a key, the access
+        control weighs every kind of message on it at once, a burst of verdicts for one
+        key, and most of them "unauthorized" though nothing was sent; a refusal of a
+        message actually sent stands alone. So a first verdict waits for the burst."""
+        now = self._clock_s()
+        if slot in self._batches:
+            self._batches[slot] = now
+            return
+        if slot in self._pending:  # a second verdict on the same key: a declaration
+            del self._pending[slot]
+            self._batches[slot] = now
+            return
+        if refusal is not None:
+            self._pending[slot] = (now, refusal)
 
     def line(self, text: str) -> bool:
         """Take one log line; True when it was the access control's (not for the log)."""
@@ -88,10 +121,16 @@ class RefusalReader:
             self._who[zid] = f"{who} on {interface[1]}" if interface else who
             if len(self._who) > 4096:  # ids of links long closed
                 self._who.pop(next(iter(self._who)))
+        refusal = None
         if decision["verdict"] == "unauthorized":
             who = self._who.get(zid, f"Zenoh id {zid}")
             action = f"{decision['action']} ({decision['flow']})"
-            self._tell(Refusal(who, action, decision["key"]))
+            refusal = Refusal(who, action, decision["key"])
+        if subject is not None:
+            self._first_verdict((zid, decision["key"]), refusal)
+        elif refusal is not None:  # from the cache: a message that was actually sent
+            self._tell(refusal)
+        self.flush()
         return True
 
     def _tell(self, refusal: Refusal) -> None:

@@ -11,6 +11,7 @@ publishes every refusal on the rig's `security` key; the rest of the log goes on
 from __future__ import annotations
 
 import os
+import select
 import sys
 import threading
 from collections.abc import Callable
@@ -24,14 +25,19 @@ from contract.bus import RigKeys, check_rig_name
 from lab.refusals import ACCESS_LOG_FILTER, RefusalReader
 from lab.router_config import RouterConfig
 
+IDLE_PERIOD_S = 0.05
+"""A quiet log is looked at this often, so a lone refusal is told without waiting for
+the next line."""
+
 
 class LogTap:
     """Standard output (where Zenoh's log goes) replaced by a pipe whose lines go to
     `on_line` first; lines it does not keep for itself go on to the real output. The
     reader only parses and forwards: a slow reader would stall whoever logs."""
 
-    def __init__(self, on_line: Callable[[str], bool]) -> None:
+    def __init__(self, on_line: Callable[[str], bool], on_idle: Callable[[], None]) -> None:
         self._on_line = on_line
+        self._on_idle = on_idle
         sys.stdout.flush()
         self.output = os.dup(1)
         """The real standard output, for what this process says itself."""
@@ -42,14 +48,29 @@ class LogTap:
         self._reader.start()
 
     def _read(self, read_end: int) -> None:
-        with os.fdopen(read_end, "r", errors="replace") as lines:
-            for line in lines:
-                try:
-                    kept = self._on_line(line)
-                except Exception:  # a line the reader chokes on still reaches the log
-                    kept = False
-                if not kept:
-                    os.write(self.output, line.encode())
+        pending = b""
+        try:
+            while True:
+                ready, _, _ = select.select([read_end], [], [], IDLE_PERIOD_S)
+                if not ready:
+                    self._on_idle()
+                    continue
+                chunk = os.read(read_end, 65536)
+                if not chunk:
+                    return  # every writer has gone
+                *lines, pending = (pending + chunk).split(b"\n")
+                for line in lines:
+                    self._take(line.decode(errors="replace") + "\n")
+        finally:
+            os.close(read_end)
+
+    def _take(self, line: str) -> None:
+        try:
+            kept = self._on_line(line)
+        except Exception:  # a line the reader chokes on still reaches the log
+            kept = False
+        if not kept:
+            os.write(self.output, line.encode())
 
     def close(self) -> None:
         sys.stdout.flush()
@@ -69,7 +90,7 @@ class Router:
         self._session: zenoh.Session | None = None
         if config.roles is not None:
             self.reader = RefusalReader(self._publish)
-            self._tap = LogTap(self.reader.line)
+            self._tap = LogTap(self.reader.line, self.reader.flush)
             zenoh.init_log_from_env_or(ACCESS_LOG_FILTER)
         else:
             zenoh.init_log_from_env_or("warn")

@@ -218,3 +218,32 @@ def test_up_with_the_labs_rig_file_keeps_console_and_recorder_on_loopback(tmp_pa
     for name in ("console", "recorder"):
         assert plan[name][plan[name].index("--connect") + 1] == "tcp/127.0.0.1:7447"
     assert plan["console"][plan["console"].index("--host") + 1] == "10.77.0.1"
+
+
+def _first_verdict(action: str, key: str, verdict: str = "unauthorized") -> str:
+    return (
+        "TRACE rx-1 zenoh::net::routing::interceptor::access_control: 77ab on Interface(lo)+"
+        f"CertCommonName(observer)+Transport(Tls)+77ab is {verdict} to {action} (ingress) "
+        f"on {key}\n"
+    )
+
+
+def test_a_declaration_is_not_a_refusal_a_lone_denied_message_is() -> None:
+    now = [10.0]
+    told: list[SecurityEvent] = []
+    reader = RefusalReader(lambda rig, event: told.append(event), clock_s=lambda: now[0])
+    # subscribing: the access control weighs every kind of message on the key at once
+    for action in ("Declare/Undeclare Subscriber", "Query", "Reply", "Put", "Delete"):
+        verdict = "authorized" if action.startswith("Declare") else "unauthorized"
+        reader.line(_first_verdict(action, "biartic/demo/status", verdict))
+    now[0] += 1.0
+    reader.flush()
+    assert told == []
+    # a query actually sent, denied the first time: one verdict, alone
+    reader.line(_first_verdict("Query", "biartic/demo/command"))
+    assert told == []  # it waits for a burst that does not come
+    now[0] += 0.1
+    reader.flush()
+    assert [e.detail.split(":")[0] for e in told] == [
+        "refused Query (ingress) on biartic/demo/command"
+    ]
