@@ -136,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
-    print(f"biartic console: {console.url} (rig {args.rig!r})", file=sys.stderr, flush=True)
+    role = "" if not console.rig.observer else ", an observer's certificate: watch and E-STOP"
+    print(f"biartic console: {console.url} (rig {args.rig!r}{role})", file=sys.stderr, flush=True)
     try:
         console.run()
     finally:
