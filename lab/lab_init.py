@@ -32,6 +32,11 @@ from contract.bus import (
 from lab.certificates import Authority, Issued, authority_pem, issue, new_authority, write_private
 
 DEFAULT_ROUTER_PORT = 7447
+LAB_DEADMAN_TIMEOUT_S = 2.0
+"""The rig file's deadman (docs/lab-network.md): off by default on one machine, where the
+console runs beside the server, but on a lab network a lost operator's link must stop
+the rig, and with the lab's 2 s lease (contract.bus.LINK_LEASE_MS) that is noticed within
+the same 2 s."""
 OPERATOR = "operator"
 OBSERVER = "observer"
 
@@ -153,6 +158,9 @@ def rig_toml(plan: LabPlan, rig: str, pin: str) -> str:
 name = {json.dumps(rig)}
 type = "bypass"
 drivers = "sim"         # "can" for the real rig: see examples/rig-emulated.toml
+
+[safety]                # every operator console gone this long while running: the rig faults
+deadman_timeout_s = {LAB_DEADMAN_TIMEOUT_S}
 
 [bus]                   # the server's Zenoh configuration: loopback here, TLS to the router
 zenoh_config = "{stem}.json5"

@@ -51,6 +51,7 @@ def test_lab_init_writes_a_lab_whose_secrets_only_their_owner_reads(tmp_path: Pa
         load_zenoh_config_file(directory / name)  # plain Zenoh configurations
     spec = load_rig_config(directory / "rig.toml")
     assert spec.rig == "demo"
+    assert spec.limits.deadman_timeout_s == 2.0  # a lost operator's link stops the rig
     assert rig_bus_file(directory / "rig.toml") == (directory / "rig.json5").resolve()
     assert local_endpoint(directory / "rig.json5") == "tcp/127.0.0.1:7447"
     router = load_router_config(directory / "router.toml")
