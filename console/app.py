@@ -388,7 +388,11 @@ class Console:
 
     def _refresh_status(self, status: Status | None) -> None:
         view = status_view(
-            status, self.rig.server_alive, self.rig.telemetry_age_s(), self.estop_requested
+            status,
+            self.rig.server_alive,
+            self.rig.telemetry_age_s(),
+            self.estop_requested,
+            self.rig.linked(),
         )
         block = status_html(view)
         if block != self._last_html:

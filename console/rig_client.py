@@ -128,11 +128,14 @@ class RigClient:
         )
         """The lab file holds an observer's certificate: watch and E-STOP, nothing else
         (no heartbeat: the deadman counts operators only)."""
-        self._session = zenoh.open(
+        config = (
             zenoh_config(config_file=zenoh_config_file)
             if zenoh_config_file is not None
             else zenoh_config(connect=list(connect))
         )
+        self._through_router = json.loads(config.get_json("mode")) == "client"
+        """A client of a lab's router: no router link is this console's network gone."""
+        self._session = zenoh.open(config)
         self._lock = threading.Lock()
         self._switch_lock = threading.Lock()
         self.window = RollingColumns()
@@ -420,6 +423,17 @@ class RigClient:
             current = self.params() if update is not None else ParamsAnswer(False, {})
             return ParamsAnswer(False, current.values, str(decoded.get("error", body)))
         return ParamsAnswer(True, {k: float(v["value"]) for k, v in decoded.items()})
+
+    def linked(self) -> bool:
+        """False while a router's client has no link to its router (its network is gone
+        and Zenoh reconnects). A peer of the server on one machine cannot tell its link
+        from the server, so it always says True and the server's token speaks."""
+        if not self._through_router:
+            return True
+        try:
+            return any(True for _ in self._session.info.routers_zid())
+        except zenoh.ZError:  # the session is closing
+            return False
 
     def no_answer(self) -> str:
         """Why a request got no reply: the server is gone, or (when it is alive) the

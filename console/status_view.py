@@ -74,11 +74,16 @@ def status_view(
     server_alive: bool,
     telemetry_age_s: float,
     estop_requested: bool,
+    linked: bool = True,
 ) -> StatusView:
+    """`linked`: this console's bus session holds a link (to the router or the server);
+    without one, what is gone is the console's network, not the server."""
     replay = status.replay if status is not None else None
     paused_replay = replay is not None and not replay.playing
     warning = ""
-    if not server_alive:
+    if not linked:
+        warning = "LINK LOST: this console has no link to the bus; reconnecting"
+    elif not server_alive:
         warning = "server not running (or its link lost): waiting for it to come back"
     elif telemetry_age_s > STALE_AFTER_S and not paused_replay:  # paused: nothing is sent
         # the loop publishes every tick, idle or not: silence is the link (or a stall)

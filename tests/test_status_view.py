@@ -20,3 +20,14 @@ def test_the_simulated_rig_and_an_older_server_show_no_counts() -> None:
     assert drivers_line(simulated) == "**Drivers** simulated · ok · newest sample 0.1 ms old"
     assert drivers_line(BUS) == "**Drivers** can · ok · newest sample 0.1 ms old"
     assert drivers_line({}) == "**Drivers** ? · ? · newest sample ? ms old"
+
+
+def test_a_console_without_its_router_says_link_lost_not_server_gone() -> None:
+    from console.status_view import status_view  # noqa: PLC0415
+
+    gone = status_view(None, False, float("inf"), False)
+    assert gone.warning.startswith("server not running")
+    unlinked = status_view(None, False, float("inf"), False, linked=False)
+    assert unlinked.warning.startswith("LINK LOST: this console has no link to the bus")
+    stale = status_view(None, True, 0.8, False)
+    assert stale.warning.startswith("LINK LOST: STALE DATA")
