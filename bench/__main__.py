@@ -8,9 +8,12 @@ recorded session (bench/recorder_cost.py), then the start-up times (bench/startu
 about two minutes, then the CAN codecs and the local hub (bench/can_cycle.py), seconds,
 then the CAN rig (bench/can_rig.py: bus load, the backend's cycle against `biartic
 emulate`, the server's loop on the emulated rig beside the simulated one), about four
+minutes, then the server's loop with many viewers (bench/viewers.py: 10 browsers on one
+console and 3 more consoles), about ten minutes, then telemetry and the console's plots
+across a Zenoh router against direct links (bench/router_latency.py), about three
 minutes; `--quick` or BENCH_QUICK=1 shortens each real-time run to 20 s, the console's
-window to 10 s, the session to 30 s and the CAN rig's runs to seconds for a developer
-trying the bench.
+window to 10 s, the session to 30 s, the CAN rig's runs to seconds and the viewers' and
+the router's windows to 10 s for a developer trying the bench.
 """
 
 from __future__ import annotations
@@ -31,14 +34,17 @@ from bench import (
     design,
     realtime_loops,
     recorder_cost,
+    router_latency,
     simulation,
     startup,
+    viewers,
 )
 from bench.recorder_cost import recorder_lines
 from bench.report import Results, machine, markdown
 from bench.report_can_rig import can_rig_lines
 from bench.report_console import console_lines
 from bench.report_startup import startup_lines
+from bench.report_viewers import viewers_lines
 from server.stack import ControllerKind
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     starts = startup.measure(say=_say)
     cans = can_cycle.measure(say=_say)
     can_rig_result = can_rig.measure(quick, say=_say)
+    many = viewers.measure(viewers.QUICK_WINDOW_S if quick else viewers.WINDOW_S, say=_say)
+    routed_s = router_latency.QUICK_WINDOW_S if quick else router_latency.WINDOW_S
+    routed = router_latency.measure(routed_s, say=_say)
     results = Results(
         started=started,
         elapsed_s=time.perf_counter() - start_s,
@@ -120,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     # section 4 follows report.markdown's sections, rendered apart (bench/report_console.py)
     sections = [*console_lines(console), "", *recorder_lines(recorder), "", *startup_lines(starts)]
     sections += ["", *can_cycle.can_lines(cans), "", *can_rig_lines(can_rig_result)]
+    sections += ["", *viewers_lines(many), "", *router_latency.router_lines(routed)]
     text = markdown(results) + "\n" + "\n".join(sections) + "\n"
     OUTPUT.write_text(text, encoding="utf-8")
     _say(f"wrote {OUTPUT.relative_to(ROOT)} in {results.elapsed_s:.0f} s")
