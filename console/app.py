@@ -63,12 +63,15 @@ from console.robot_scene import RobotScene
 from console.status_view import details_markdown, events_markdown, status_html, status_view
 from console.unlock import OperatorUnlock
 from console.unlock_tokens import DEFAULT_LIFETIME_S, UnlockTokens
+from console.viser_events import install as install_loop_safe_events
 from contract.bus import DEFAULT_ENDPOINT, DEFAULT_RIG, check_rig_name
 from contract.description import RIG_TYPE as BYPASS
 from contract.description import RigDescription
 from contract.messages import RecorderStatus, Status, TelemetrySample
 from contract.testrobot import RIG_TYPE as TESTROBOT
 from contract.testrobot import RobotGeometry, RobotSample, robot_plot_groups
+
+install_loop_safe_events()  # before any viser server: see console/viser_events.py
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 """The console's own addresses, where every browser is an operator; any other address,
