@@ -11,7 +11,8 @@ emulate`, the server's loop on the emulated rig beside the simulated one), about
 minutes, then the server's loop with many viewers (bench/viewers.py: 10 browsers on one
 console and 3 more consoles), about ten minutes, then telemetry and the console's plots
 across a Zenoh router against direct links (bench/router_latency.py), about three
-minutes; `--quick` or BENCH_QUICK=1 shortens each real-time run to 20 s, the console's
+minutes, then a server killed mid-session to its session file's end (bench/server_lost.py),
+about a minute; `--quick` or BENCH_QUICK=1 shortens each real-time run to 20 s, the console's
 window to 10 s, the session to 30 s, the CAN rig's runs to seconds and the viewers' and
 the router's windows to 10 s for a developer trying the bench.
 """
@@ -35,6 +36,7 @@ from bench import (
     realtime_loops,
     recorder_cost,
     router_latency,
+    server_lost,
     simulation,
     startup,
     viewers,
@@ -114,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     many = viewers.measure(viewers.QUICK_WINDOW_S if quick else viewers.WINDOW_S, say=_say)
     routed_s = router_latency.QUICK_WINDOW_S if quick else router_latency.WINDOW_S
     routed = router_latency.measure(routed_s, say=_say)
+    _say("a server killed mid-session: how soon its session file ends")
+    lost = server_lost.measure()
     results = Results(
         started=started,
         elapsed_s=time.perf_counter() - start_s,
@@ -130,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     sections = [*console_lines(console), "", *recorder_lines(recorder), "", *startup_lines(starts)]
     sections += ["", *can_cycle.can_lines(cans), "", *can_rig_lines(can_rig_result)]
     sections += ["", *viewers_lines(many), "", *router_latency.router_lines(routed)]
+    sections += ["", *server_lost.server_lost_lines(*lost)]
     text = markdown(results) + "\n" + "\n".join(sections) + "\n"
     OUTPUT.write_text(text, encoding="utf-8")
     _say(f"wrote {OUTPUT.relative_to(ROOT)} in {results.elapsed_s:.0f} s")

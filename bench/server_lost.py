@@ -169,11 +169,16 @@ def server_lost_lines(kills: Spread, floor: Spread) -> list[str]:
     ]
 
 
-def main() -> int:
+def measure() -> tuple[Spread, Spread]:
+    """(SIGKILL to the file's end, the floor), RUNS each."""
     environment = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     floor = Spread.of([one_floor(environment) for _ in range(RUNS)])
     kills = Spread.of([one_kill(environment) for _ in range(RUNS)])
-    write_section(OUTPUT, server_lost_lines(kills, floor))
+    return kills, floor
+
+
+def main() -> int:
+    write_section(OUTPUT, server_lost_lines(*measure()))
     return 0
 
 
