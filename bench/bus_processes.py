@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -36,7 +35,7 @@ from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
 from bench.console_cost import cpu_s, descendants
-from bench.server_loop import free_port
+from bench.server_loop import free_port, stop_process
 from bench.telemetry_watch import StatusWatch
 from contract.bus import RigKeys, zenoh_config
 from contract.messages import Status
@@ -121,15 +120,8 @@ def launch(argv: Sequence[str], log: Path) -> subprocess.Popen[bytes]:
 
 
 def stop(process: subprocess.Popen[bytes]) -> None:
-    """SIGTERM (each biartic command stops cleanly on it), then kill if it must."""
-    if process.poll() is not None:
-        return
-    process.send_signal(signal.SIGTERM)
-    try:
-        process.wait(STOP_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
+    """SIGTERM, then kill if it must (bench/server_loop.py), with this module's timeout."""
+    stop_process(process, STOP_TIMEOUT_S)
 
 
 def tail(log: Path, lines: int = 15) -> str:

@@ -102,13 +102,14 @@ def _command(session: zenoh.Session, keys: RigKeys, name: str) -> dict[str, obje
     raise RuntimeError(f"no reply to command {name!r}")
 
 
-def stop_process(process: subprocess.Popen[bytes]) -> None:
-    """SIGTERM, then wait; the server stops its rig and exits within about a second."""
+def stop_process(process: subprocess.Popen[bytes], timeout_s: float = STOP_TIMEOUT_S) -> None:
+    """SIGTERM (every biartic command stops cleanly on it: the server stops its rig and
+    exits within about a second), then wait, and kill if it must."""
     if process.poll() is not None:
         return
     process.send_signal(signal.SIGTERM)
     try:
-        process.wait(STOP_TIMEOUT_S)
+        process.wait(timeout_s)
     except subprocess.TimeoutExpired:
         process.kill()
         process.wait()

@@ -24,7 +24,7 @@ from pathlib import Path
 import zenoh
 
 from bench.sections import write_section
-from bench.server_loop import free_port
+from bench.server_loop import free_port, stop_process
 from bench.stats import Spread
 from contract.bus import RigKeys, zenoh_config
 from recordings.session_reader import read_session
@@ -106,13 +106,7 @@ def one_kill(environment: dict[str, str]) -> float:
             watcher.undeclare()  # type: ignore[no-untyped-call]
             session.close()  # type: ignore[no-untyped-call]
             for process in (server, recorder):
-                if process.poll() is None:
-                    process.send_signal(signal.SIGINT)
-                    try:
-                        process.wait(15.0)
-                    except subprocess.TimeoutExpired:
-                        process.kill()
-                        process.wait()
+                stop_process(process)
 
 
 def one_floor(environment: dict[str, str]) -> float:
