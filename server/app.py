@@ -119,9 +119,6 @@ class _Pending:
 
 
 class ControlServer:
-    security_events = 0
-    """Security events (refusals, wrong PINs) this server has logged."""
-
     def __init__(self, options: ServerOptions) -> None:
         self.options = options
         self.spec = options.spec
@@ -447,7 +444,6 @@ class ControlServer:
             event = msgspec.json.decode(sample.payload.to_bytes(), type=SecurityEvent)
         except (msgspec.DecodeError, msgspec.ValidationError):
             return
-        self.security_events += 1
         print(
             f"biartic server: security: {event.kind} ({event.source}): {event.detail}",
             file=sys.stderr,
