@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import ipaddress
 import secrets
 import ssl
 import threading
@@ -36,6 +35,7 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
 from console.client_address import CLIENT_HEADER, PROXY_KEY_HEADER
+from contract.bus_files import is_loopback_host
 
 UNLOCK_PATH = "/.biartic/unlock"
 """GET UNLOCK_PATH?claim=CLAIM: the proxy's own answer, the unlock token's cookie."""
@@ -73,23 +73,13 @@ class Serving:
         return "https" if self.tls is not None else "http"
 
 
-def is_loopback(host: str) -> bool:
-    """Whether a page served on `host` stays on this machine (127.0.0.0/8, ::1, localhost)."""
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False  # a host name: it resolves to whatever the network says
-
-
 def serving(host: str, tls: TlsFiles | None, insecure_http: bool, *, tls_asked: bool) -> Serving:
     """How a console on `host` serves its page; ConsoleServingError if it must not.
 
     `tls_asked`: the certificate was named on the command line, which asks for HTTPS on
     loopback too (a configured one serves only beyond loopback, where it is needed).
     """
-    if is_loopback(host):
+    if is_loopback_host(host):
         return Serving(True, tls) if tls is not None and tls_asked else Serving(False, None)
     if tls is not None:
         return Serving(True, tls)

@@ -41,10 +41,11 @@ def endpoint_host(endpoint: str) -> tuple[str, str]:
 
 
 def is_loopback_host(host: str) -> bool:
-    if host == "localhost":
+    """Whether `host` stays on this machine (127.0.0.0/8, ::1, localhost; `[::1]` too)."""
+    if host.lower() == "localhost":
         return True
     try:
-        return ipaddress.ip_address(host).is_loopback
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
     except ValueError:
         return False  # a name: it may resolve anywhere
 

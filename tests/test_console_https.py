@@ -38,7 +38,6 @@ from console.https_proxy import (
     ConsoleServingError,
     TlsFiles,
     cookie_name,
-    is_loopback,
     rewrite_head,
     serving,
     tls_context,
@@ -46,6 +45,7 @@ from console.https_proxy import (
 from console.unlock_tokens import DEFAULT_LIFETIME_S, UnlockTokens
 from contract.access import SecurityEvent
 from contract.bus import RigKeys, zenoh_config
+from contract.bus_files import is_loopback_host
 from tests.bus_helpers import free_port
 from tests.process_helpers import wait_until
 from tests.tls_certificates import CertificateFiles, write_certificates
@@ -84,7 +84,7 @@ def _tls(certificates: CertificateFiles) -> TlsFiles:
     ],
 )
 def test_loopback_is_127_0_0_0_8_and_the_ipv6_loopback(host: str, loopback: bool) -> None:
-    assert is_loopback(host) is loopback
+    assert is_loopback_host(host) is loopback
 
 
 def test_loopback_stays_plain_http_without_set_up(certificates: CertificateFiles) -> None:
