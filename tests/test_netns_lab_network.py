@@ -322,8 +322,7 @@ def test_a_console_switches_between_two_rigs_and_a_wildcard_estop_stops_both(
     try:
         watch = site.network.watch(SECOND)
         for rig in (SECOND, RIG):
-            _pick_rig(page, rig)
-            page.get_by_text(re.compile(f"Rig {rig} · server")).first.wait_for(timeout=WAIT_MS)
+            _switch_to(page, rig)
             expect(_exact_input(page, "Rig")).to_have_value(rig)
             _shows_the_rig(page, "STOPPED")
         # the second rig's deadman, armed by the console's heartbeats while it looked there,
@@ -354,6 +353,19 @@ def _exact_input(page: Page, label: str) -> Locator:
     exact = re.compile(f"^{re.escape(label)}$")
     row = page.locator("label").filter(has_text=exact).first.locator("xpath=ancestor::div[2]")
     return row.locator("input:not([type=hidden])").first
+
+
+def _switch_to(page: Page, rig: str) -> None:
+    """Pick the rig and wait for its details. viser throttles a page's GUI messages and
+    may drop one of a burst, so a pick whose details do not come is made once more, as
+    an operator would."""
+    details = page.get_by_text(re.compile(f"Rig {rig} · server")).first
+    _pick_rig(page, rig)
+    try:
+        details.wait_for(timeout=WAIT_MS // 4)
+    except PlaywrightTimeoutError:
+        _pick_rig(page, rig)
+        details.wait_for(timeout=WAIT_MS)
 
 
 def _pick_rig(page: Page, rig: str) -> None:
